@@ -1,0 +1,7 @@
+"""udesmc: sliding mode control with an uncertainty and disturbance estimator.
+
+A MuJoCo testbed for the boundary-layer SMC + UDE of Suryawanshi, Shendge and
+Phadke (Int. J. Dynam. Control, 2016) on the Quanser rotary flexible joint.
+"""
+
+__version__ = "0.1.0"

@@ -1,0 +1,67 @@
+"""Command line: ``udesmc <command> ...``.
+
+Each command is a thin entry point: it parses arguments and calls one
+function of an experiments runner, which returns the paths it wrote.  A
+:class:`~udesmc.errors.ConfigError` (bad input) becomes one line on stderr
+and exit code 2; a diverging simulation becomes one line and exit code 3.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from udesmc.errors import ConfigError, SimulationDiverged
+
+# artifact name -> "module:function" of its runner; called as fn(out=..., quick=...)
+REPRODUCIBLE = {
+    "section5": "udesmc.reproduce.section5:reproduce",
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports errors in one line with exit code 2."""
+
+    def error(self, message):  # noqa: D102 - argparse hook
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _call(target: str, **kwargs):
+    module, _, name = target.partition(":")
+    return getattr(importlib.import_module(module), name)(**kwargs)
+
+
+def _reproduce(args) -> int:
+    written = _call(REPRODUCIBLE[args.artifact], out=args.out, quick=args.quick)
+    for path in written:
+        print(path)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="udesmc", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    rep = sub.add_parser("reproduce", help="reproduce one artifact of the paper")
+    rep.add_argument("artifact", choices=sorted(REPRODUCIBLE))
+    rep.add_argument("--out", default="results", help="output folder (default: results)")
+    rep.add_argument("--quick", action="store_true", help="shorter runs, for CI")
+    rep.set_defaults(handler=_reproduce)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.handler(args)
+    except ConfigError as exc:
+        print(f"udesmc: error: {exc}", file=sys.stderr)
+        return 2
+    except SimulationDiverged as exc:
+        print(f"udesmc: error: {exc}", file=sys.stderr)
+        return 3
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,91 @@
+"""Exceptions and argument checks shared by every layer.
+
+Every check raises :class:`ConfigError` (a ``ValueError``) whose message names
+the parameter, its value and what is allowed; the command line turns it into
+one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from collections.abc import Iterable
+
+import numpy as np
+
+
+class ConfigError(ValueError):
+    """A parameter has a value outside its allowed set."""
+
+
+class SimulationDiverged(RuntimeError):
+    """The simulated state left every plausible bound or became non-finite."""
+
+    def __init__(self, time: float, state, where: str = "state"):
+        self.time = float(time)
+        self.state = np.asarray(state)
+        with np.printoptions(precision=4, threshold=12):
+            text = np.array2string(self.state, separator=", ")
+        super().__init__(f"simulation diverged at t = {self.time:.6g} s: {where} = {text}")
+
+
+def _fmt(value) -> str:
+    if isinstance(value, np.ndarray):
+        with np.printoptions(precision=4, threshold=8):
+            return np.array2string(value, separator=", ")
+    return repr(value)
+
+
+def positive(name: str, value, *, allow_zero: bool = False) -> np.ndarray | float:
+    """Return ``value`` if it is finite and > 0 (>= 0 with ``allow_zero``) everywhere."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} = {_fmt(value)} is not a number; allowed: a finite real > 0") from None
+    ok = np.isfinite(arr) & ((arr >= 0) if allow_zero else (arr > 0))
+    if not np.all(ok):
+        rng = ">= 0" if allow_zero else "> 0"
+        raise ConfigError(f"{name} = {_fmt(value)} is not allowed; allowed: finite and {rng}")
+    return float(arr) if arr.ndim == 0 else arr
+
+
+def finite(name: str, value) -> np.ndarray | float:
+    """Return ``value`` if every entry is a finite real number."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} = {_fmt(value)} is not a number; allowed: finite reals") from None
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(f"{name} = {_fmt(value)} is not allowed; allowed: finite reals")
+    return float(arr) if arr.ndim == 0 else arr
+
+
+def choice(name: str, value, allowed: Iterable[str]) -> str:
+    """Return ``value`` if it is one of ``allowed``; suggest the closest otherwise."""
+    allowed = list(allowed)
+    if value in allowed:
+        return value
+    hint = difflib.get_close_matches(str(value), allowed, n=1)
+    extra = f" (did you mean {hint[0]!r}?)" if hint else ""
+    raise ConfigError(f"{name} = {value!r} is not allowed; allowed: {', '.join(map(repr, allowed))}{extra}")
+
+
+def shape(name: str, value, expected: tuple) -> np.ndarray:
+    """Return ``value`` as a float array if its shape is ``expected`` (None = any size)."""
+    arr = np.asarray(value, dtype=float)
+    ok = arr.ndim == len(expected) and all(e is None or e == s for e, s in zip(expected, arr.shape))
+    if not ok:
+        want = "(" + ", ".join("N" if e is None else str(e) for e in expected) + ("," if len(expected) == 1 else "") + ")"
+        raise ConfigError(f"{name} has shape {arr.shape}; allowed: {want}")
+    return arr
+
+
+def integer_multiple(name: str, value: float, base: float, base_name: str, rtol: float = 1e-9) -> int:
+    """Return n = value/base if it is a positive integer (within rtol), else raise."""
+    ratio = value / base
+    n = round(ratio)
+    if n < 1 or not math.isclose(ratio, n, rel_tol=rtol, abs_tol=rtol):
+        raise ConfigError(
+            f"{name} = {value!r} is not allowed; allowed: a positive integer multiple of {base_name} = {base!r}"
+        )
+    return int(n)
