@@ -70,6 +70,7 @@ import math
 import os
 import pathlib
 import uuid
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -93,6 +94,7 @@ TIMELINE = "sim_time"
 """Name of the duration timeline every time series and scene transform is logged on."""
 
 _INCH = 0.0254
+_VIEWER_TIMEOUT_S = 10.0
 
 # (view name, series keys overlaid in it), in the order of the blueprint's grid.
 _STANDARD_VIEWS: tuple[tuple[str, tuple[str, ...]], ...] = (
@@ -372,10 +374,9 @@ def _color(key: str, run_index: int, n_runs: int) -> list[int]:
     return [int(round(min(255, c))) for c in shade]
 
 
-def _build_blueprint(runs: list[_CheckedRun]) -> rrb.Blueprint:
-    """The default layout: 3D view(s) beside a grid of time-series views."""
+def _view_groups(runs: list[_CheckedRun]) -> list[tuple[str, list[str]]]:
+    """(view name, entity paths) of every time-series view, in layout order."""
     present = {key for run in runs for key in run.series}
-    series_views: list[rrb.View] = []
     covered: set[str] = set()
     groups: list[tuple[str, list[str]]] = []
     for view_name, keys in _STANDARD_VIEWS:
@@ -387,10 +388,18 @@ def _build_blueprint(runs: list[_CheckedRun]) -> rrb.Blueprint:
     for key in sorted(present - covered):
         extra.setdefault(key.split("/")[0], []).append(key)
     groups.extend(extra.items())
-    for view_name, keys in groups:
-        contents = [f"/{run.prefix}{k}" for k in keys for run in runs if k in run.series]
-        series_views.append(rrb.TimeSeriesView(name=view_name, origin="/", contents=contents))
+    return [
+        (view_name, [f"/{run.prefix}{k}" for k in keys for run in runs if k in run.series])
+        for view_name, keys in groups
+    ]
 
+
+def _build_blueprint(runs: list[_CheckedRun]) -> rrb.Blueprint:
+    """The default layout: 3D view(s) beside a grid of time-series views."""
+    series_views = [
+        rrb.TimeSeriesView(name=view_name, origin="/", contents=contents)
+        for view_name, contents in _view_groups(runs)
+    ]
     scene_views = [
         rrb.Spatial3DView(
             name=f"rig: {run.name}" if len(runs) > 1 else "rig",
@@ -506,6 +515,34 @@ def _log_scene(rec: rr.RecordingStream, run: _CheckedRun) -> None:
     )
 
 
+def _log_all(rec: rr.RecordingStream, runs: list[_CheckedRun], blueprint: rrb.Blueprint) -> None:
+    """Send the blueprint, then every run's series and scene, to ``rec``."""
+    rec.send_blueprint(blueprint, make_active=True, make_default=True)
+    rec.send_recording_name(", ".join(run.name for run in runs))
+    for i, run in enumerate(runs):
+        _log_series(rec, run, i, len(runs))
+        if run.theta is not None:
+            _log_scene(rec, run)
+
+
+def _show_in_viewer(runs: list[_CheckedRun], blueprint: rrb.Blueprint, application_id: str, recording_id) -> None:
+    """Spawn a viewer and stream the same recording to it; failures only warn.
+
+    The file is already complete when this runs, so a missing viewer executable or an
+    unreachable viewer never costs the recording.
+    """
+    viewer = rr.RecordingStream(application_id, recording_id=recording_id, make_default=False)
+    try:
+        viewer.spawn(connect=True)
+        _log_all(viewer, runs, blueprint)
+        viewer.flush(timeout_sec=_VIEWER_TIMEOUT_S)
+    except Exception as exc:  # the viewer is a convenience; the .rrd is what matters
+        first_line = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        warnings.warn(f"could not show the recording in a Rerun viewer: {first_line}", RuntimeWarning, stacklevel=3)
+    finally:
+        viewer.disconnect()
+
+
 def write_recording(
     path,
     runs: Sequence[RunRecording],
@@ -529,7 +566,9 @@ def write_recording(
         The runs, side by side; one run is logged at the root, several under
         :func:`entity_prefix` of their names.
     spawn : bool
-        Also spawn a Rerun viewer and stream the recording to it. Never by default.
+        After the file is written, also spawn a Rerun viewer and stream the same
+        recording (same recording id) to it; a viewer failure only warns. Never by
+        default.
     application_id : str
         Rerun application id (the viewer keys blueprints by it).
 
@@ -558,18 +597,8 @@ def write_recording(
     if not rec.is_enabled():
         raise RuntimeError("Rerun is disabled in this process (RERUN=off?); no recording written")
     try:
-        if spawn:
-            port = 9876
-            rec.spawn(port=port, connect=False)
-            rec.set_sinks(rr.FileSink(str(tmp)), rr.GrpcSink(f"rerun+http://127.0.0.1:{port}/proxy"))
-        else:
-            rec.save(tmp)
-        rec.send_blueprint(blueprint, make_active=True, make_default=True)
-        rec.send_recording_name(", ".join(run.name for run in checked))
-        for i, run in enumerate(checked):
-            _log_series(rec, run, i, len(checked))
-            if run.theta is not None:
-                _log_scene(rec, run)
+        rec.save(tmp)  # the file sink, before anything is logged
+        _log_all(rec, checked, blueprint)
         rec.flush()
         rec.disconnect()
         os.replace(tmp, target)
@@ -579,6 +608,8 @@ def write_recording(
         finally:
             tmp.unlink(missing_ok=True)
         raise
+    if spawn:
+        _show_in_viewer(checked, blueprint, application_id, rec.get_recording_id())
     return target
 
 
