@@ -69,7 +69,7 @@ def test_single_run_entities_and_counts(tmp_path):
     # Static geometry only: present, no rows on the timeline.
     assert summary["rig/base"] == 0
     # Nothing else than the series and the scene (no stray prefix, no global-recording leak).
-    assert set(summary) == set(SERIES_KEYS + SCENE_KEYS + ["rig", "rig/base"])
+    assert set(summary) == set(SERIES_KEYS + SCENE_KEYS + ["rig", "rig/base", "rig/chassis/anchors", "rig/link/anchor"])
     # The file holds the recording and the default blueprint, under our application id.
     reader = rr.chunk.RrdReader(out)
     assert [s.application_id for s in reader.recordings()] == ["udesmc"]

@@ -25,21 +25,23 @@ layer writes and the blueprint knows):
 =========================  ===================================================  ===========
 entity path                meaning                                              unit
 =========================  ===================================================  ===========
-``plant/x1`` .. ``x4``     plant state (theta, alpha, theta_dot, alpha_dot)     rad, rad/s
+``plant/x1`` .. ``x4``     plant state, Quanser order theta, alpha, d/dt each   rad, rad/s
 ``model/x1`` .. ``x4``     reference-model state (eq. 48), same coordinates     rad, rad/s
 ``control/voltage``        motor voltage applied (after saturation)             V
 ``control/u_eq``           equivalent control part of the law                   V
 ``control/u_n``            switching / robust part of the law                   V
 ``control/branch``         active branch of eq. 32 (an integer code)            -
-``sliding/sigma``          sliding variable sigma                               as defined
+``sliding/sigma``          sliding variable sigma = s^T e                       mixed
 ``sliding/sigma_star``     sigma* of the law                                    as sigma
 ``estimator/e_hat``        UDE estimate of the lumped uncertainty               V
 ``estimator/e_true``       true lumped uncertainty e (known to the simulator)   V
 ``disturbance/d``          matched disturbance at the motor                     V
-``rig``                    3D scene root (view coordinates: right-handed, z up) m
+``rig``                    3D scene root; view coordinates right-handed, z up   m
 ``rig/base``               fixed base (SRV02 body), static box                  m
 ``rig/chassis``            flexible-joint module, cylinder; rotation theta      rad
+``rig/chassis/anchors``    springs' fixed ends (d, +-r), static points          m
 ``rig/link``               link arm, box; rotation theta + alpha about z        rad
+``rig/link/anchor``        springs' moving end (R, 0), static point             m
 ``rig/springs``            the two springs, line strips, world coordinates      m
 =========================  ===================================================  ===========
 
@@ -70,6 +72,7 @@ import math
 import os
 import pathlib
 import uuid
+import zlib
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -316,7 +319,8 @@ def _check_runs(runs: Sequence[RunRecording]) -> list[_CheckedRun]:
         if time.ndim != 1 or time.size == 0:
             raise ConfigError(f"{where}: time has shape {time.shape}; allowed: (T,) with T >= 1")
         if not np.all(np.isfinite(time)):
-            raise ConfigError(f"{where}: time = {_fmt(time)} is not allowed; allowed: finite seconds")
+            k = int(np.flatnonzero(~np.isfinite(time))[0])
+            raise ConfigError(f"{where}: time[{k}] = {time[k]!r} is not allowed; allowed: finite seconds")
         if np.any(np.diff(time) <= 0):
             k = int(np.flatnonzero(np.diff(time) <= 0)[0])
             raise ConfigError(
@@ -336,7 +340,7 @@ def _check_runs(runs: Sequence[RunRecording]) -> list[_CheckedRun]:
             theta = _check_signal(f"{where}: theta", run.theta, n)
             alpha = np.zeros(n) if run.alpha is None else _check_signal(f"{where}: alpha", run.alpha, n)
             if not (np.all(np.isfinite(theta)) and np.all(np.isfinite(alpha))):
-                raise ConfigError(f"{where}: theta/alpha contain non-finite values; allowed: finite radians")
+                raise ConfigError(f"{where}: theta or alpha has non-finite values; allowed: finite radians")
         elif run.alpha is not None:
             raise ConfigError(f"{where}: alpha is given but theta = None; allowed: theta with or without alpha")
         if not series and theta is None:
@@ -365,7 +369,7 @@ def _color(key: str, run_index: int, n_runs: int) -> list[int]:
     """Colour of a series: by its role, darkened/lightened per run when there are several."""
     base = _SERIES_COLORS.get(key) or _SERIES_COLORS.get(key.split("/")[0])
     if base is None:
-        base = _FALLBACK_COLORS[hash(key) % len(_FALLBACK_COLORS)]
+        base = _FALLBACK_COLORS[zlib.crc32(key.encode()) % len(_FALLBACK_COLORS)]  # stable across runs
     if n_runs == 1:
         return list(base)
     # Blend from dark (first run) to light (last run) so runs stay distinguishable.
@@ -422,14 +426,13 @@ def _log_series(rec: rr.RecordingStream, run: _CheckedRun, run_index: int, n_run
     for key, values in run.series.items():
         path = run.prefix + key
         label = key if n_runs == 1 else f"{run.name}: {key}"
-        style = rr.SeriesLines(colors=[_color(key, run_index, n_runs)], names=[label], widths=[1.5])
-        if key == "control/branch":
-            style = rr.SeriesLines(
-                colors=[_color(key, run_index, n_runs)],
-                names=[label],
-                widths=[1.5],
-                interpolation_mode=rr.components.InterpolationMode.StepAfter,
-            )
+        style = rr.SeriesLines(
+            colors=[_color(key, run_index, n_runs)],
+            names=[label],
+            widths=[1.5],
+            # The branch code is piecewise constant: draw it as steps.
+            interpolation_mode=rr.components.InterpolationMode.StepAfter if key == "control/branch" else None,
+        )
         rec.log(path, style, static=True)
         rec.send_columns(path, indexes=[time_column], columns=rr.Scalars.columns(scalars=values))
 
@@ -492,6 +495,19 @@ def _log_scene(rec: rr.RecordingStream, run: _CheckedRun) -> None:
             colors=[[200, 60, 40]],
             fill_mode="solid",
         ),
+        static=True,
+    )
+    # Anchor points as static children: they turn with their parent's transform, which
+    # also makes the chassis's rotation visible (a cylinder turning about its axis is not).
+    d, r, z = g.hub_anchor_distance, g.fixed_offset, g.pivot_height
+    rec.log(
+        f"{root}/chassis/anchors",
+        rr.Points3D([[d, r, z], [d, -r, z]], radii=[0.003], colors=[[230, 190, 40]]),
+        static=True,
+    )
+    rec.log(
+        f"{root}/link/anchor",
+        rr.Points3D([[g.arm_anchor_distance, 0.0, g.pivot_height]], radii=[0.003], colors=[[230, 190, 40]]),
         static=True,
     )
     rec.log(f"{root}/springs", rr.LineStrips3D.from_fields(radii=[0.002], colors=[[230, 190, 40]]), static=True)
