@@ -320,7 +320,7 @@ def _check_runs(runs: Sequence[RunRecording]) -> list[_CheckedRun]:
             raise ConfigError(f"{where}: time has shape {time.shape}; allowed: (T,) with T >= 1")
         if not np.all(np.isfinite(time)):
             k = int(np.flatnonzero(~np.isfinite(time))[0])
-            raise ConfigError(f"{where}: time[{k}] = {time[k]!r} is not allowed; allowed: finite seconds")
+            raise ConfigError(f"{where}: time[{k}] = {float(time[k])!r} is not allowed; allowed: finite seconds")
         if np.any(np.diff(time) <= 0):
             k = int(np.flatnonzero(np.diff(time) <= 0)[0])
             raise ConfigError(
