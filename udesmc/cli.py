@@ -39,6 +39,12 @@ def _reproduce(args) -> int:
     return 0
 
 
+def _validate_model(args) -> int:
+    for path in _call("udesmc.rig.validate:validate_model", out=args.out):
+        print(path)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="udesmc", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -48,6 +54,10 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", default="results", help="output folder (default: results)")
     rep.add_argument("--quick", action="store_true", help="shorter runs, for CI")
     rep.set_defaults(handler=_reproduce)
+
+    val = sub.add_parser("validate-model", help="check the MuJoCo rig against the paper's linear model")
+    val.add_argument("--out", default="results", help="output folder (default: results)")
+    val.set_defaults(handler=_validate_model)
     return parser
 
 
