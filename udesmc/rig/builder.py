@@ -85,7 +85,11 @@ class ModelOptions:
         current_limit at the motor shaft, which clamps the current in the
         quasi-static model (and the torque, with inductance).
     actuator_delay : float
-        s, MuJoCo's native actuator delay on ``motor`` (0 = none).
+        s, MuJoCo's native actuator delay on ``motor`` (0 = none; ``nsample`` is
+        sized to delay/timestep + 2). Measured: with Euler/implicitfast a delay
+        of n timesteps shifts the response by exactly n steps; with RK4 the
+        delayed control is sampled at the stage times, so the last stage of step
+        n-1 already sees the new value (an O(timestep) leak).
     voltage_limit : float or None
         V, ctrlrange +-voltage_limit (amplifier/DAC limit, default 10 V).
         None removes the limit.
@@ -236,7 +240,7 @@ def build_spec(params: RigParameters | None = None, options: ModelOptions | None
     """
     p = params if params is not None else RigParameters.paper()
     o = _options(options, overrides)
-    _check_inductance_timestep(p, o)
+    _check_stiff_states(p, o)
     spec = mujoco.MjSpec()
     spec.modelname = "rotflex"
     spec.compiler.degree = False
@@ -306,16 +310,28 @@ def build_spec(params: RigParameters | None = None, options: ModelOptions | None
     return spec
 
 
-def _check_inductance_timestep(p: RigParameters, o: ModelOptions) -> None:
-    """RK4 is explicit: the current state (time constant L_m/R_m = 69 us) needs dt <= 2 L_m/R_m."""
-    if not (o.inductance and o.integrator == "RK4"):
+LUGRE_RK4_MAX_TIMESTEP = 1e-4
+"""s: largest RK4 timestep measured stable with the default LuGre bristles (0.5 ms diverges)."""
+
+
+def _check_stiff_states(p: RigParameters, o: ModelOptions) -> None:
+    """RK4 is explicit: the current (L_m/R_m = 69 us) and the LuGre bristle state need small steps.
+
+    MuJoCo's Euler and implicitfast integrate these actuator states stably at 0.5 ms (measured).
+    """
+    if o.integrator != "RK4":
         return
-    limit = 2.0 * p.armature_inductance / p.armature_resistance
-    if o.timestep > limit:
-        raise ConfigError(
-            f"timestep = {o.timestep!r} is not allowed with inductance=True and integrator='RK4'; allowed: "
-            f"<= 2 L_m/R_m = {limit:.3g} s, or integrator='Euler'/'implicitfast' (measured stable at 0.5 ms)"
-        )
+    checks = []
+    if o.inductance:
+        checks.append(("inductance=True", 2.0 * p.armature_inductance / p.armature_resistance, "2 L_m/R_m"))
+    if o.friction == "lugre":
+        checks.append(("friction='lugre'", LUGRE_RK4_MAX_TIMESTEP, "measured"))
+    for what, limit, why in checks:
+        if o.timestep > limit:
+            raise ConfigError(
+                f"timestep = {o.timestep!r} is not allowed with {what} and integrator='RK4'; allowed: "
+                f"<= {limit:.3g} s ({why}), or integrator='Euler'/'implicitfast' (measured stable at 0.5 ms)"
+            )
 
 
 def _visual(body, kind: str, **kwargs):
