@@ -1,0 +1,6 @@
+"""Experiment runners: one per paper artifact, called by the command line.
+
+Each runner reads its declarative definition from ``experiments/`` (installed
+as :mod:`udesmc.experiments`), runs the batches, and writes a JSON and a
+Markdown report (and PNG figures) into an output folder.
+"""
