@@ -45,9 +45,23 @@ def _validate_model(args) -> int:
     return 0
 
 
+def _run(args) -> int:
+    _, text = _call("udesmc.testbed.run:run", config_file=args.config, assignments=args.set or [],
+                    out=args.out, spawn=args.spawn)
+    print(text)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="udesmc", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    run = sub.add_parser("run", help="simulate the rig (Sec. 6 scenario by default) and record it for Rerun")
+    run.add_argument("--config", metavar="FILE.toml", help="scenario configuration (TOML)")
+    run.add_argument("--set", action="append", metavar="KEY=VALUE", help="override one key, e.g. controller.tau=0.01")
+    run.add_argument("--out", help="output folder (default: a new timestamped folder under runs/)")
+    run.add_argument("--spawn", action="store_true", help="also open the Rerun viewer")
+    run.set_defaults(handler=_run)
 
     rep = sub.add_parser("reproduce", help="reproduce one artifact of the paper")
     rep.add_argument("artifact", choices=sorted(REPRODUCIBLE))

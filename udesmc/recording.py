@@ -25,8 +25,8 @@ layer writes and the blueprint knows):
 =========================  ===================================================  ===========
 entity path                meaning                                              unit
 =========================  ===================================================  ===========
-``plant/x1`` .. ``x4``     plant state, Quanser order theta, alpha, d/dt each   rad, rad/s
-``model/x1`` .. ``x4``     reference-model state (eq. 48), same coordinates     rad, rad/s
+``plant/x1`` .. ``x4``     plant phase variables z = T x: y, y', y'', y'''     rad, rad/s^k
+``model/x1`` .. ``x4``     reference-model state z_m (eq. 48), same coordinates rad, rad/s^k
 ``control/voltage``        motor voltage applied (after saturation)             V
 ``control/u_eq``           equivalent control part of the law                   V
 ``control/u_n``            switching / robust part of the law                   V

@@ -1,0 +1,290 @@
+"""Scenario configuration of the testbed: frozen dataclasses, TOML and ``--set``.
+
+Every field has a default (the Sec. 6 scenario with the proposed law) and a
+docstring with its unit and reason; ``docs/assumptions.md`` collects the
+reasons. Sections and keys:
+
+``[plant]``, ``[sensors]``, ``[controller]``, ``[reference]``,
+``[disturbance]``, ``[run]`` (see the dataclasses below). An unknown key is an
+error that names the closest valid key; a value of the wrong type is an error
+naming the key, the value and the expected type.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from udesmc import errors
+from udesmc.sensors import SensorConfig
+
+#: 40 % uncertainty of Sec. 6, as scale factors on the true plant's parameters (see PlantConfig)
+SEC6_UNCERTAINTY = {"spring_stiffness": 1.4, "link_inertia": 1.4, "torque_constant": 0.6, "back_emf_constant": 0.6}
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """The simulated rig.
+
+    engine : "mujoco" (the MJCF model, default) or "analytic" (eq. 41, exact ZOH).
+    parameter_set : "paper" (default, Sec. 6) or "quanser" (quanser.md).
+    uncertainty : scale factors of the TRUE plant's parameters against the
+        nominal design model. Default: the 40 % of Sec. 6 read as spring
+        stiffness and link inertia +40 % (a payload; together they keep
+        K_stiff/J_arm, so T and the matching condition, Assumption 1, hold) and
+        motor torque and back-EMF constants -40 % (input gain -40 %, like
+        delta_b = -0.4 b in Sec. 5).
+    spring : "linear" (paper) or "springs" (two tendon springs, nonlinear).
+    voltage_limit : amplifier limit in V (default 10, Quanser's DAC); 0 removes it.
+    timestep : physics step, s (default 1e-4: the controller's sample time).
+    integrator : MuJoCo integrator (default "RK4").
+    inductance : motor inductance L_m (dcmotor) on/off.
+    friction : "none", "coulomb" or "lugre".
+    actuator_delay : s, MuJoCo's native actuator delay (0 = none).
+    """
+
+    engine: str = "mujoco"
+    parameter_set: str = "paper"
+    uncertainty: dict = field(default_factory=lambda: dict(SEC6_UNCERTAINTY))
+    spring: str = "linear"
+    voltage_limit: float = 10.0
+    timestep: float = 1e-4
+    integrator: str = "RK4"
+    inductance: bool = False
+    friction: str = "none"
+    actuator_delay: float = 0.0
+
+    def __post_init__(self):
+        errors.choice("plant.engine", self.engine, ("mujoco", "analytic"))
+        errors.choice("plant.parameter_set", self.parameter_set, ("paper", "quanser"))
+        errors.choice("plant.friction", self.friction, ("none", "coulomb", "lugre"))
+        errors.positive("plant.voltage_limit", self.voltage_limit, allow_zero=True)
+        errors.positive("plant.timestep", self.timestep)
+        errors.positive("plant.actuator_delay", self.actuator_delay, allow_zero=True)
+        for key, val in self.uncertainty.items():
+            errors.positive(f"plant.uncertainty.{key}", val)
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """The control law in model-following form.
+
+    law : "proposed" (eq. 31-32, default), "sat", "sign", "ude1", "ude2".
+    k : reaching gain, 1/s (paper: 5).
+    tau : UDE filter time constant, s (paper: 10 ms and 1 ms; default 1 ms).
+    eps : boundary-layer width in units of sigma s b; 0 (default) means
+        rho tau_layer (s b)^2 with tau_layer = 1 ms: at the layer edge the
+        UDE's proportional term (1/tau) sigma/(s b) alone equals rho, and the
+        sat law's in-layer gain equals the UDE's proportional gain at 1 ms.
+    rho : switching gain, V (default 5 = 1.5 x 2 V/(1 - 0.4), the rule of Sec. 5).
+    alpha : modified-surface decay rate, 1/s (default = k).
+    ude_order : 1 (eq. 32) or 2 (eq. 26 filter inside the layer).
+    gate_variable, integrator_policy : the open choices of eq. (32).
+    sliding_poles : poles of the sliding dynamics (default triple -10 rad/s:
+        faster than the reference model's dominant poles, |-1.76 +- 1.60j| =
+        2.4 rad/s, and below the link mode, 25 rad/s).
+    sample_time : controller sample time, s (default 1e-4: tau/10 at 1 ms).
+    design_model : "physical" (input gain 17622) or "printed" (eq. 47 as printed).
+    """
+
+    law: str = "proposed"
+    k: float = 5.0
+    tau: float = 1e-3
+    eps: float = 0.0
+    rho: float = 5.0
+    alpha: float = 5.0
+    ude_order: int = 1
+    gate_variable: str = "sigma_star"
+    integrator_policy: str = "freeze"
+    sliding_poles: tuple = (-10.0, -10.0, -10.0)
+    sample_time: float = 1e-4
+    design_model: str = "physical"
+
+    def __post_init__(self):
+        errors.choice("controller.design_model", self.design_model, ("physical", "printed"))
+        errors.positive("controller.eps", self.eps, allow_zero=True)
+        if len(self.sliding_poles) != 3:
+            raise errors.ConfigError(
+                f"controller.sliding_poles = {list(self.sliding_poles)!r} is not allowed; allowed: 3 poles")
+
+
+@dataclass(frozen=True)
+class ReferenceConfig:
+    """Reference model (48) and its input r(t) (ERRATA item 5).
+
+    model : "unity_dc" (default: -160 in place of the printed zero, so the
+        link angle follows r) or "printed" (an integrator: r commands velocity).
+    kind : "step" (default), "square", "sinusoidal" or "zero".
+    amplitude : rad (default 0.5 rad = 29 deg: inside Quanser's +-90 deg watchdog).
+    frequency_rad_s : for "square" and "sinusoidal".
+    """
+
+    model: str = "unity_dc"
+    kind: str = "step"
+    amplitude: float = 0.5
+    frequency_rad_s: float = 0.5
+
+    def __post_init__(self):
+        errors.choice("reference.model", self.model, ("unity_dc", "printed"))
+        errors.choice("reference.kind", self.kind, ("step", "square", "sinusoidal", "zero"))
+        errors.finite("reference.amplitude", self.amplitude)
+        errors.positive("reference.frequency_rad_s", self.frequency_rad_s)
+
+
+@dataclass(frozen=True)
+class DisturbanceConfig:
+    """Matched disturbance voltage d(t) at the motor (Sec. 6: d = 2 sin t)."""
+
+    kind: str = "sinusoidal"
+    amplitude: float = 2.0
+    frequency_rad_s: float = 1.0
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Run length and recording.
+
+    t_final : s (default 10: several disturbance periods and the reference settling).
+    scene_stride : log the 3D scene every n-th sample (default 10: 1 kHz at h = 0.1 ms).
+    """
+
+    t_final: float = 10.0
+    scene_stride: int = 10
+
+    def __post_init__(self):
+        errors.positive("run.t_final", self.t_final)
+        if not isinstance(self.scene_stride, int) or self.scene_stride < 1:
+            raise errors.ConfigError(f"run.scene_stride = {self.scene_stride!r} is not allowed; allowed: an integer >= 1")
+
+
+@dataclass(frozen=True)
+class TestbedConfig:
+    """The whole scenario; ``TestbedConfig()`` is the Sec. 6 default."""
+
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    sensors: SensorConfig = field(default_factory=SensorConfig)
+    controller: ControllerSettings = field(default_factory=ControllerSettings)
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+SECTIONS = {f.name: f.type for f in dataclasses.fields(TestbedConfig)}
+
+
+def _section_class(name: str):
+    return {"plant": PlantConfig, "sensors": SensorConfig, "controller": ControllerSettings,
+            "reference": ReferenceConfig, "disturbance": DisturbanceConfig, "run": RunConfig}[name]
+
+
+def _all_keys() -> list[str]:
+    keys = []
+    for sec in SECTIONS:
+        keys += [f"{sec}.{f.name}" for f in dataclasses.fields(_section_class(sec))]
+    return keys
+
+
+def _unknown(key: str) -> errors.ConfigError:
+    hint = difflib.get_close_matches(key, _all_keys(), n=1, cutoff=0.5)
+    extra = f"; did you mean {hint[0]!r}?" if hint else ""
+    return errors.ConfigError(f"unknown config key {key!r}{extra}")
+
+
+def _coerce(key: str, value, annotation, default):
+    """Check/convert a TOML value to the field's type."""
+    target = type(default)
+    if isinstance(default, bool):
+        if isinstance(value, bool):
+            return value
+    elif isinstance(default, int):
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+    elif isinstance(default, float):
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            if not math.isfinite(float(value)):
+                raise errors.ConfigError(f"{key} = {value!r} is not allowed; allowed: a finite number")
+            return float(value)
+    elif isinstance(default, str):
+        if isinstance(value, str):
+            return value
+    elif isinstance(default, tuple):
+        if isinstance(value, (list, tuple)) and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+            return tuple(float(v) for v in value)
+    elif isinstance(default, dict):
+        if isinstance(value, dict):
+            return dict(value)
+    raise errors.ConfigError(f"{key} = {value!r} has the wrong type; allowed: {target.__name__}")
+
+
+def from_dict(data: dict, base: TestbedConfig | None = None) -> TestbedConfig:
+    """A config from nested dicts (TOML tables) over ``base`` (default: the defaults)."""
+    base = base or TestbedConfig()
+    sections = {}
+    for sec, values in data.items():
+        if sec not in SECTIONS:
+            raise _unknown(sec if not isinstance(values, dict) or not values else f"{sec}.{next(iter(values))}")
+        if not isinstance(values, dict):
+            raise errors.ConfigError(f"[{sec}] must be a table of keys, got {values!r}")
+        current = getattr(base, sec)
+        fields = {f.name: f for f in dataclasses.fields(current)}
+        changes = {}
+        for key, value in values.items():
+            if key not in fields:
+                raise _unknown(f"{sec}.{key}")
+            if sec == "plant" and key == "uncertainty":
+                if not isinstance(value, dict):
+                    raise errors.ConfigError(f"plant.uncertainty = {value!r} has the wrong type; allowed: a table")
+                changes[key] = dict(value)
+                continue
+            changes[key] = _coerce(f"{sec}.{key}", value, fields[key].type, getattr(current, key))
+        sections[sec] = dataclasses.replace(current, **changes)
+    return dataclasses.replace(base, **sections)
+
+
+def load_toml(path) -> TestbedConfig:
+    """Read a TOML config file."""
+    p = Path(path)
+    if not p.is_file():
+        raise errors.ConfigError(f"--config = {str(path)!r} is not allowed; allowed: an existing TOML file")
+    try:
+        with p.open("rb") as fh:
+            data = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise errors.ConfigError(f"--config = {str(path)!r} is not valid TOML: {exc}") from None
+    return from_dict(data)
+
+
+def apply_overrides(config: TestbedConfig, assignments: typing.Sequence[str]) -> TestbedConfig:
+    """Apply ``section.key=value`` strings; values are parsed as TOML values
+    (``controller.tau=0.01``, ``controller.law="sat"`` or ``controller.law=sat``)."""
+    data: dict = {}
+    for item in assignments:
+        key, sep, raw = item.partition("=")
+        key = key.strip()
+        if not sep or "." not in key:
+            raise errors.ConfigError(f"--set {item!r} is not allowed; allowed: section.key=value")
+        parts = key.split(".")
+        if len(parts) == 3 and parts[:2] == ["plant", "uncertainty"]:
+            value = _parse_value(key, raw)
+            data.setdefault("plant", {}).setdefault("uncertainty", dict(config.plant.uncertainty))[parts[2]] = value
+            continue
+        if len(parts) != 2:
+            raise _unknown(key)
+        data.setdefault(parts[0], {})[parts[1]] = _parse_value(key, raw)
+    return from_dict(data, config)
+
+
+def _parse_value(key: str, raw: str):
+    raw = raw.strip()
+    try:
+        return tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        return raw  # a bare word: a string

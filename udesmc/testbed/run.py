@@ -1,0 +1,118 @@
+"""``udesmc run``: one closed-loop run of the rig, recorded for Rerun.
+
+Writes ``DIR/run.rrd`` (Rerun recording) and ``DIR/summary.json`` (the full
+configuration used, package versions, metrics) and returns a short text
+summary. The default DIR is a new timestamped folder under ``runs/``.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import platform
+import sys
+import time
+from importlib import metadata
+from pathlib import Path
+
+from udesmc import errors
+from udesmc.reproduce.output import ReportWriter, jsonable
+from udesmc.testbed import config as cfgmod
+from udesmc.testbed.scenario import TAU_LAYER, boundary_layer_width, recording_series, run_scenarios
+
+
+def package_versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for name in ("udesmc", "mujoco", "numpy", "scipy", "rerun-sdk"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def default_out_dir() -> Path:
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    base = Path("runs") / stamp
+    path, n = base, 1
+    while path.exists():
+        n += 1
+        path = Path(f"{base}-{n}")
+    return path
+
+
+class _Progress:
+    """A one-line progress bar on stderr, shown only on a terminal and for runs
+    expected to take more than a few seconds."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled and sys.stderr.isatty()
+        self.t0 = time.perf_counter()
+        self.shown = False
+
+    def __call__(self, fraction: float) -> None:
+        if not self.enabled:
+            return
+        elapsed = time.perf_counter() - self.t0
+        if not self.shown and (elapsed < 1.0 or elapsed / max(fraction, 1e-9) < 3.0):
+            return
+        self.shown = True
+        bar = "#" * int(30 * fraction)
+        sys.stderr.write(f"\r  simulating [{bar:<30}] {100 * fraction:5.1f} %")
+        if fraction >= 1.0:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def run(config_file=None, assignments=(), out=None, spawn: bool = False, progress: bool = True) -> tuple[list[Path], str]:
+    """Simulate, record and summarise one run; returns (paths written, summary text)."""
+    config = cfgmod.load_toml(config_file) if config_file else cfgmod.TestbedConfig()
+    config = cfgmod.apply_overrides(config, list(assignments))
+    out_dir = Path(out) if out else default_out_dir()
+    if out_dir.exists() and not out_dir.is_dir():
+        raise errors.ConfigError(f"--out = {str(out_dir)!r} is not allowed; allowed: a folder (it is a file)")
+    t0 = time.perf_counter()
+    result = run_scenarios([config], progress=_Progress(progress))
+    t_sim = time.perf_counter() - t0
+    traj, m = result.trajectory, result.metrics[0]
+
+    from udesmc.recording import RunRecording, write_recording  # the only rerun user
+
+    rec = RunRecording(name=f"{config.plant.engine}/{config.controller.law}", time=traj.t,
+                       series=recording_series(traj, 0), theta=traj.extra["theta_alpha"][0, :, 0],
+                       alpha=traj.extra["theta_alpha"][0, :, 1], scene_stride=config.run.scene_stride)
+    t1 = time.perf_counter()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rrd = out_dir / "run.rrd"
+    summary = {
+        "config": config.to_dict(),
+        "derived": {"sliding_vector": result.design.s, "sb": result.design.sb,
+                    "boundary_layer_width": boundary_layer_width(config, result.design.sb),
+                    "boundary_layer_rule": f"eps = rho * {TAU_LAYER} * sb^2 when controller.eps = 0"},
+        "versions": package_versions(),
+        "metrics": m,
+        "timing": {"simulation_s": t_sim},
+        "files": {"recording": str(rrd)},
+    }
+    writer = ReportWriter(out_dir)
+    try:
+        write_recording(rrd, [rec], spawn=spawn)
+    except BaseException:
+        if not any(out_dir.iterdir()):
+            out_dir.rmdir()
+        raise
+    summary["timing"]["recording_s"] = time.perf_counter() - t1
+    summary["timing"]["recording_fraction"] = summary["timing"]["recording_s"] / t_sim
+    writer.json("summary.json", summary)
+    written = [rrd] + writer.commit()
+    tr = m["tracking_rms"]
+    text = "\n".join([
+        f"udesmc run: {config.controller.law} law on the {config.plant.engine} plant, "
+        f"tau = {config.controller.tau:g} s, {config.run.t_final:g} s simulated in {t_sim:.1f} s",
+        f"  tracking RMS  x1 {tr['x1']:.3g} rad   x2 {tr['x2']:.3g} rad/s   x3 {tr['x3']:.3g}   x4 {tr['x4']:.3g}",
+        f"  max |u| {m['max_abs_control']:.3g} V, in saturation {100 * m['saturation_fraction']:.2f} % of the time,"
+        f" chatter f {m['chatter']['f_ch_hz']:.3g} Hz, TV {m['chatter']['tv_rate']:.3g} V/s",
+        f"  wrote {rrd} and {out_dir / 'summary.json'}",
+        f"  open the recording with:  rerun {rrd}",
+    ])
+    return written, text
