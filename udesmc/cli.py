@@ -17,6 +17,7 @@ from udesmc.errors import ConfigError, SimulationDiverged
 # artifact name -> "module:function" of its runner; called as fn(out=..., quick=...)
 REPRODUCIBLE = {
     "section5": "udesmc.reproduce.section5:reproduce",
+    "section6": "udesmc.reproduce.section6:reproduce",
 }
 
 
