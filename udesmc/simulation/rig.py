@@ -27,7 +27,8 @@ BLOCK = 1000
 
 
 def simulate_rig(plant, controller, sensors: Sensors, disturbance, t_final: float, *,
-                 nominal: RigParameters, x0=None, progress: Callable[[float], None] | None = None) -> Trajectory:
+                 nominal: RigParameters, x0=None, progress: Callable[[float], None] | None = None,
+                 delay_samples: int = 0) -> Trajectory:
     """Run N closed loops of ``plant`` under a model-following ``controller``.
 
     Parameters
@@ -46,12 +47,15 @@ def simulate_rig(plant, controller, sensors: Sensors, disturbance, t_final: floa
         The design model's parameters (for z = T x and the true lumped e).
     x0 : array (4,) or (N, 4), optional
         Initial [theta, alpha, theta', alpha'] (default rest).
+    delay_samples : int
+        Computation/transport delay: the voltage computed at sample k is applied
+        from sample k + delay_samples (0 V before the first one arrives).
 
     Returns
     -------
     Trajectory
         ``x`` is the plant's z = T x (phase variables, nominal T), ``u`` the
-        commanded voltage; ``extra`` holds ``theta_alpha`` (N, K, 4, true),
+        commanded voltage (as computed, before any delay); ``extra`` holds ``theta_alpha`` (N, K, 4, true),
         ``z_m`` (N, K, 4), ``reference`` (N, K), ``voltage`` (applied, N, K)
         and ``saturated`` (N, K, bool).
     """
@@ -73,6 +77,10 @@ def simulate_rig(plant, controller, sensors: Sensors, disturbance, t_final: floa
     sensors.reset(x_true)
     sig = controller.signals
     dt_phys = plant.timestep
+    if not isinstance(delay_samples, (int, np.integer)) or delay_samples < 0:
+        raise errors.ConfigError(f"delay_samples = {delay_samples!r} is not allowed; allowed: an integer >= 0")
+    # ring buffer of the last delay_samples + 1 commands
+    pending = np.zeros((delay_samples + 1, N))
     t_all = np.arange(samples) * h
     for k0 in range(0, samples, BLOCK):
         k1 = min(samples, k0 + BLOCK)
@@ -96,6 +104,9 @@ def simulate_rig(plant, controller, sensors: Sensors, disturbance, t_final: floa
             traj.branch[:, k] = sig.branch
             if k + 1 == samples:
                 break
+            if delay_samples:
+                pending[k % (delay_samples + 1)] = u
+                u = pending[(k + 1) % (delay_samples + 1)]
             if substeps == 1:
                 plant.step(u, traj.disturbance[:, k])
             else:
@@ -111,9 +122,13 @@ def simulate_rig(plant, controller, sensors: Sensors, disturbance, t_final: floa
     T = analytic.phase_variable_transform(nominal)
     traj.x[:] = xta @ T.T
     lim = plant.voltage_limit
-    volts = traj.u if lim is None else np.clip(traj.u, -lim, lim)
+    applied = traj.u
+    if delay_samples:
+        applied = np.zeros_like(traj.u)
+        applied[:, delay_samples:] = traj.u[:, :-delay_samples]
+    volts = applied if lim is None else np.clip(applied, -lim, lim)
     traj.extra.update(theta_alpha=xta, z_m=z_m, reference=ref, voltage=volts,
-                      saturated=np.zeros_like(traj.u, dtype=bool) if lim is None else np.abs(traj.u) > lim)
+                      saturated=np.zeros_like(traj.u, dtype=bool) if lim is None else np.abs(applied) > lim)
     traj.e_true[:] = lumped_uncertainty(xta, traj.u, volts, traj.disturbance, nominal, plant_params(plant))
     return traj
 

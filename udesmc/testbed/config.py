@@ -45,7 +45,14 @@ class PlantConfig:
     integrator : MuJoCo integrator (default "RK4").
     inductance : motor inductance L_m (dcmotor) on/off.
     friction : "none", "coulomb" or "lugre".
-    actuator_delay : s, MuJoCo's native actuator delay (0 = none).
+    coulomb_friction : N m at the load shaft for friction = "coulomb" (assumed 0.01).
+    cogging : (amplitude N m at the motor shaft, periods per motor revolution,
+        phase rad) of the dcmotor cogging torque; empty (default) for none.
+    current_limit : A, armature-current limit (0 = none; VoltPAQ: 4.2 A).
+    actuator_delay : s, MuJoCo's native actuator delay (0 = none; exact
+        n-step shift only with integrator "Euler"/"implicitfast").
+    computation_delay_samples : the voltage computed at sample k is applied
+        from sample k + n (a buffer in the loop; 0 = none).
     """
 
     engine: str = "mujoco"
@@ -57,7 +64,11 @@ class PlantConfig:
     integrator: str = "RK4"
     inductance: bool = False
     friction: str = "none"
+    coulomb_friction: float = 0.01
+    cogging: tuple = ()
+    current_limit: float = 0.0
     actuator_delay: float = 0.0
+    computation_delay_samples: int = 0
 
     def __post_init__(self):
         errors.choice("plant.engine", self.engine, ("mujoco", "analytic"))
@@ -66,6 +77,13 @@ class PlantConfig:
         errors.positive("plant.voltage_limit", self.voltage_limit, allow_zero=True)
         errors.positive("plant.timestep", self.timestep)
         errors.positive("plant.actuator_delay", self.actuator_delay, allow_zero=True)
+        errors.positive("plant.coulomb_friction", self.coulomb_friction, allow_zero=True)
+        errors.positive("plant.current_limit", self.current_limit, allow_zero=True)
+        if len(self.cogging) not in (0, 3):
+            raise errors.ConfigError(f"plant.cogging = {list(self.cogging)!r} is not allowed; allowed: [] or 3 numbers")
+        if not isinstance(self.computation_delay_samples, int) or self.computation_delay_samples < 0:
+            raise errors.ConfigError(f"plant.computation_delay_samples = {self.computation_delay_samples!r} is not "
+                                     "allowed; allowed: an integer >= 0")
         for key, val in self.uncertainty.items():
             errors.positive(f"plant.uncertainty.{key}", val)
 

@@ -100,8 +100,9 @@ def reference_signal(config: TestbedConfig, batch: int):
 def model_options(config: TestbedConfig) -> ModelOptions:
     p = config.plant
     return ModelOptions(spring=p.spring, inductance=p.inductance, friction=None if p.friction == "none" else p.friction,
-                        actuator_delay=p.actuator_delay, voltage_limit=p.voltage_limit or None,
-                        timestep=p.timestep, integrator=p.integrator)
+                        coulomb_friction=p.coulomb_friction, cogging=tuple(p.cogging) or None,
+                        current_limit=p.current_limit or None, actuator_delay=p.actuator_delay,
+                        voltage_limit=p.voltage_limit or None, timestep=p.timestep, integrator=p.integrator)
 
 
 def _check_batchable(configs: list[TestbedConfig]) -> None:
@@ -169,7 +170,8 @@ def run_scenarios(configs: list[TestbedConfig], engine: str | None = None, progr
     """Run the configs as one batch and compute their metrics."""
     plant, controller, sensors, disturbance, des = build(configs, engine)
     traj = simulate_rig(plant, controller, sensors, disturbance, configs[0].run.t_final,
-                        nominal=des.nominal, progress=progress)
+                        nominal=des.nominal, progress=progress,
+                        delay_samples=configs[0].plant.computation_delay_samples)
     return ScenarioResult(list(configs), des, traj, run_metrics(traj, configs[0].plant.voltage_limit or None))
 
 
