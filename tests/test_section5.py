@@ -1,0 +1,329 @@
+"""Sec. 5 numerical example: the paper's claims as named tests, the ultimate bound (40) as a
+property, the sat law against solve_ivp, pinned values, and the command end to end.
+
+Short runs: t_final = 3 pi, RMS window [2 pi, 3 pi] (the last half period of a 1 rad/s
+disturbance, after the reaching phase), sample time = integration step = 2e-4 s.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from scipy.integrate import solve_ivp
+
+from udesmc import metrics
+from udesmc.control import ControllerConfig, SlidingModeController
+from udesmc.plants import UncertainLinearPlant
+from udesmc.signals import Disturbance, DisturbanceBank
+from udesmc.simulation import simulate_linear
+
+A = np.array([[0.0, 1.0], [-2.0, -3.0]])
+B = np.array([0.0, 1.0])
+DELTA_A = np.array([[0.0, 0.0], [-1.0, -2.0]])
+DELTA_B = np.array([0.0, -0.4])
+S = np.array([4.0, 1.0])
+X0 = np.array([1.0, 0.0])
+K = 5.0
+SB = float(S @ B)
+RHO = 5.0
+D_TRUE, E_TRUE = np.array([-1.0, -2.0]), -0.4  # Delta-A = b D, Delta-b = b E, by hand
+
+H = 2e-4
+T_FINAL = 3 * math.pi
+WINDOW = (2 * math.pi, 3 * math.pi)
+SIN = Disturbance("sinusoidal", 2.0, 1.0)
+SAW = Disturbance("sawtooth", 2.0, 1.0)
+EPS_VALUES = (0.02, 0.2, 2.0)
+TAU_VALUES = (1e-3, 1e-2, 1e-1)
+
+
+def plant():
+    return UncertainLinearPlant(A, B, DELTA_A, DELTA_B)
+
+
+def rms_sigma(cfg, disturbances, t_final=T_FINAL, window=WINDOW):
+    ctrl = SlidingModeController(cfg, A, B, S, batch=len(disturbances))
+    traj = simulate_linear(plant(), ctrl, DisturbanceBank(disturbances), X0, t_final)
+    return metrics.rms(traj.sigma[:, traj.window(*window)]), traj
+
+
+# --------------------------------------------------------------------------- shared short runs
+@pytest.fixture(scope="module")
+def table1():
+    """Sat law, eps in (0.02, 0.2, 2), sinusoidal and sawtooth: {(kind, eps): RMS sigma}."""
+    dists = [d for d in (SIN, SAW) for _ in EPS_VALUES]
+    eps = np.array([e for _ in (SIN, SAW) for e in EPS_VALUES])
+    cfg = ControllerConfig(law="sat", k=K, rho=RHO, boundary_layer_width=eps, sample_time=H)
+    r, _ = rms_sigma(cfg, dists)
+    return {(d.kind, e): float(v) for d, e, v in zip(dists, eps, r)}
+
+
+@pytest.fixture(scope="module")
+def table2_3():
+    """Proposed law, eps = 0.02: first order with tau in TAU_VALUES (both kinds), second order tau = 1 ms."""
+    dists = [d for d in (SIN, SAW) for _ in TAU_VALUES] + [SIN]
+    tau = np.array([t for _ in (SIN, SAW) for t in TAU_VALUES] + [1e-3])
+    orders = tuple([1] * 6 + [2])
+    cfg = ControllerConfig(law="proposed", k=K, rho=RHO, boundary_layer_width=0.02, filter_time_constant=tau,
+                           ude_order=orders, sample_time=H)
+    r, _ = rms_sigma(cfg, dists)
+    out = {(d.kind, t, o): float(v) for d, t, o, v in zip(dists, tau, orders, r)}
+    return out
+
+
+# --------------------------------------------------------------------------- paper claims
+def test_claim_rms_sigma_grows_with_eps_table1(table1):
+    """Claim (Sec. 5, Table 1): RMS of sigma grows with the boundary layer width eps (sat law).
+
+    Strictly, by at least 2x per decade of eps (a boundary layer's in-layer sigma scales ~ eps).
+    """
+    for kind in ("sinusoidal", "sawtooth"):
+        r = [table1[(kind, e)] for e in EPS_VALUES]
+        assert r[1] > 2 * r[0] and r[2] > 2 * r[1], f"{kind}: RMS sigma vs eps {EPS_VALUES} = {r}"
+
+
+def test_claim_rms_sigma_grows_with_tau_table2(table2_3):
+    """Claim (Sec. 5, Table 2): RMS of sigma grows with the UDE time constant tau (proposed law, eps = 0.02).
+
+    At least 2x from 1 ms to 10 ms (measured 10x, 9x) and 1.5x from 10 ms to 100 ms (measured
+    4.2x, 1.9x: at 100 ms sigma reaches the layer edge, where the switching branch caps it).
+    """
+    for kind in ("sinusoidal", "sawtooth"):
+        r = [table2_3[(kind, t, 1)] for t in TAU_VALUES]
+        assert r[1] > 2 * r[0] and r[2] > 1.5 * r[1], f"{kind}: RMS sigma vs tau {TAU_VALUES} = {r}"
+
+
+def test_claim_ude2_below_ude1_below_sat_table3(table1, table2_3):
+    """Claim (Sec. 5, Table 3): at eps = 0.02, tau = 1 ms, sinusoidal: ude2 < ude1 < sat in RMS of sigma.
+
+    Each by at least a factor 2 (the paper's ratios are 2.3 and 3.0).
+    """
+    sat = table1[("sinusoidal", 0.02)]
+    ude1 = table2_3[("sinusoidal", 1e-3, 1)]
+    ude2 = table2_3[("sinusoidal", 1e-3, 2)]
+    assert 2 * ude2 < ude1 and 2 * ude1 < sat, f"sat {sat:.3g}, ude1 {ude1:.3g}, ude2 {ude2:.3g}"
+
+
+def test_claim_modified_surface_lowers_initial_control_fig3():
+    """Claim (Sec. 3.1, Fig. 3): the modified surface removes the large initial control of the UDE-SMC.
+
+    First-order UDE (eq. 18 vs eq. 25), tau = 1 ms: on the conventional surface
+    u_n(0) = -sigma(0)/(tau s b) = -4000, so peak |u| is within 5 % of 4000 (the eq. 7 part adds
+    about 20); on the modified surface sigma*(0) = 0 and peak |u| stays below 100. A failure of the
+    first means eq. (18) is not what runs; of the second, that eq. (21) does not remove sigma(0).
+    """
+    cfg = ControllerConfig(law="ude1", surface=("conventional", "modified"), k=K, filter_time_constant=1e-3,
+                           sample_time=H)
+    ctrl = SlidingModeController(cfg, A, B, S, batch=2)
+    traj = simulate_linear(plant(), ctrl, DisturbanceBank([SIN, SIN]), X0, 1.0)
+    conv, mod = metrics.peak_abs(traj.u)
+    assert conv == pytest.approx(4000.0, rel=0.05), f"conventional peak |u| = {conv:.4g}"
+    assert mod < 100.0, f"modified peak |u| = {mod:.4g}"
+    assert metrics.initial_abs(traj.u)[1] < 30.0
+
+
+# --------------------------------------------------------------------------- pinned values
+def test_pinned_rms_values(table1, table2_3):
+    """Pinned RMS of sigma from the short runs above (h = 2e-4, t_final = 3 pi, window [2 pi, 3 pi]).
+
+    Obtained once on 2026-12-13 with this code by printing the fixtures' values. Relative
+    tolerance 1e-6: the runs are deterministic; only BLAS rounding may differ across machines. A
+    failure means the numerics of the controller or plant changed: find out why before re-pinning.
+    """
+    pinned = {
+        ("sinusoidal", 0.02): PIN_SAT_SIN_002,
+        ("sawtooth", 0.2): PIN_SAT_SAW_02,
+    }
+    for key, value in pinned.items():
+        assert table1[key] == pytest.approx(value, rel=1e-6), f"sat {key}: {table1[key]!r}"
+    assert table2_3[("sinusoidal", 1e-3, 1)] == pytest.approx(PIN_UDE1_SIN_1MS, rel=1e-6)
+    assert table2_3[("sinusoidal", 1e-3, 2)] == pytest.approx(PIN_UDE2_SIN_1MS, rel=1e-6)
+
+
+# printed from the fixtures table1 / table2_3 on 2026-12-13 (commit after 1ed5be7)
+PIN_SAT_SIN_002 = 0.009211738634055232
+PIN_SAT_SAW_02 = 0.05991430240585983
+PIN_UDE1_SIN_1MS = 0.0004623343677241967
+PIN_UDE2_SIN_1MS = 4.622493002543103e-07
+
+
+# --------------------------------------------------------------------------- bound (40)
+def _sum_of_sines(amps, freqs, phases):
+    """v_i(t) = sum_j a_ij sin(w_ij t + p_ij): scalar t -> (N,), times (M,) -> (N, M)."""
+    amps, freqs, phases = (np.asarray(a, float) for a in (amps, freqs, phases))
+
+    def v(t):
+        t = np.asarray(t, float)
+        arg = freqs[..., None] * np.atleast_1d(t) + phases[..., None]
+        out = np.sum(amps[..., None] * np.sin(arg), axis=1)
+        return out[:, 0] if t.ndim == 0 else out
+
+    return v
+
+
+_tone = st.tuples(st.floats(0.1, 2.0), st.floats(0.1, 3.0), st.floats(0.0, 2 * math.pi))
+
+
+@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.lists(_tone, min_size=3, max_size=3), min_size=3, max_size=3))
+def test_ultimate_bound_40_holds_for_slow_disturbances(tones):
+    """Sec. 4, eq. (40): |sigma| <= |sb| mu / (k (1/tau - |sb|/2)) after the transient.
+
+    Three runs per example, each with v = a sum of three sinusoids of random amplitude (0.1-2),
+    frequency (0.1-3 rad/s) and phase: slowly varying and smooth, so Assumption 3 holds with
+    j = 1. mu = sup|de/dt| of e = D x + E u + v (computed in the test from the simulated x, u, v)
+    over [3 s, 6 s]; the bound is checked over [4 s, 6 s], when sigma(0) e^{-alpha t} < 1e-8 and
+    the reaching transient has decayed. Proposed law, tau = 1 ms, eps = 0.02, h = 2e-4; the runs
+    must stay inside the layer (the bound is derived for the UDE branch). No extra tolerance: the
+    claim is an inequality. A failure means the bound of Sec. 4 does not hold for our loop.
+    """
+    tau = 1e-3
+    arr = np.array(tones)  # (3 runs, 3 tones, 3)
+    v = _sum_of_sines(arr[..., 0], arr[..., 1], arr[..., 2])
+    cfg = ControllerConfig(law="proposed", k=K, rho=RHO, filter_time_constant=tau, sample_time=H)
+    ctrl = SlidingModeController(cfg, A, B, S, batch=3)
+    traj = simulate_linear(plant(), ctrl, v, X0, 6.0)
+    e = traj.x @ D_TRUE + E_TRUE * traj.u + traj.disturbance
+    mu = np.max(np.abs(np.diff(e[:, traj.window(3.0)], axis=1)), axis=1) / H
+    bound = abs(SB) * mu / (K * (1 / tau - abs(SB) / 2))
+    w = traj.window(4.0)
+    assert np.all(traj.branch[:, w] == 0), "left the layer: the bound's premise (UDE branch) does not hold"
+    measured = metrics.peak_abs(traj.sigma[:, w])
+    assert np.all(measured <= bound), f"sup|sigma| {measured} exceeds bound (40) {bound}"
+
+
+# --------------------------------------------------------------------------- solve_ivp
+def test_sat_law_matches_solve_ivp():
+    """Two independent implementations of the sat-law closed loop (eq. 7 + eq. 9, ERRATA 1) agree.
+
+    Reference: the continuous closed loop x' = (A + dA) x + (b + db) u(x) + b 2 sin t, written here
+    independently, with solve_ivp (DOP853, rtol 1e-10, atol 1e-12); eps = 0.2, rho = 5, over 2 s.
+    Ours: the sampled loop at h = 4e-5 and 2e-5 (ZOH control, exact plant step).
+
+    Tolerance, derived: the ZOH control lags the continuous one by u'(t)(t - t_k), h/2 u' on
+    average; that input error passes through b_t and is forgotten at the slowest closed-loop rate,
+    the sliding mode x1' = -4 x1 (time constant 1/4 s). So |x_h - x| <= (h/2) sup|u'| |b_t| / 4,
+    with sup|u'| from the reference (about 100 /s): 1.5e-4 at h = 2e-5 (measured 3e-5). And the
+    error is first order: halving h halves it (ratio 1.9-2.1), and the Richardson extrapolation
+    2 x_{h/2} - x_h agrees to O(h^2): below 1e-7 (measured 4e-9). A failure means the two
+    implementations describe different systems.
+    """
+    rho, eps = 5.0, 0.2
+    At, bt = A + DELTA_A, B + DELTA_B
+
+    def u_cont(x):
+        sig = S @ x
+        return -(S @ A @ x + K * sig) / SB - rho * np.clip(sig * SB / eps, -1.0, 1.0)
+
+    def rhs(t, x):
+        return At @ x + bt * u_cont(x) + B * 2.0 * np.sin(t)
+
+    ref = solve_ivp(rhs, (0.0, 2.0), X0, method="DOP853", rtol=1e-10, atol=1e-12, dense_output=True)
+    assert ref.success
+    tq = np.linspace(0.0, 2.0, 201)
+    x_ref = ref.sol(tq).T
+    tt = np.linspace(0.0, 2.0, 20001)
+    u_ref = np.array([u_cont(x) for x in ref.sol(tt).T])
+    du_max = np.max(np.abs(np.diff(u_ref))) / (tt[1] - tt[0])
+
+    got = {}
+    for h in (4e-5, 2e-5):
+        cfg = ControllerConfig(law="sat", k=K, rho=rho, boundary_layer_width=eps, sample_time=h)
+        ctrl = SlidingModeController(cfg, A, B, S)
+        traj = simulate_linear(plant(), ctrl, DisturbanceBank([SIN]), X0, 2.0, record=("x",))
+        got[h] = traj.x[0, np.round(tq / h).astype(int)]
+    err = {h: np.max(np.abs(x - x_ref)) for h, x in got.items()}
+    tol = 2e-5 / 2 * du_max * np.linalg.norm(bt) / 4.0
+    assert err[2e-5] <= tol, f"max |x - x_ivp| = {err[2e-5]:.3g} > derived O(h) tolerance {tol:.3g}"
+    ratio = err[4e-5] / err[2e-5]
+    assert 1.9 < ratio < 2.1, f"error is not first order in h: ratio {ratio:.3g}"
+    rich = np.max(np.abs(2 * got[2e-5] - got[4e-5] - x_ref))
+    assert rich < 1e-7, f"Richardson-extrapolated error {rich:.3g}"
+
+
+# --------------------------------------------------------------------------- end to end
+TOP_KEYS = {"assumptions", "table1", "table2", "table3", "fig3", "bounds", "ablation", "calibration", "paper"}
+ASSUMPTION_KEYS = {"rho", "alpha", "k", "s", "x0", "disturbances", "t_final", "rms_window", "sample_time",
+                   "integration_step", "gate_variable", "integrator_policy"}
+
+
+@pytest.fixture(scope="module")
+def quick_report(tmp_path_factory):
+    """``udesmc reproduce section5 --quick --out DIR`` once per session, with the venv's command."""
+    out = tmp_path_factory.mktemp("section5")
+    exe = Path(sys.executable).with_name("udesmc")
+    proc = subprocess.run([str(exe), "reproduce", "section5", "--quick", "--out", str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    return out, json.loads((out / "section5.json").read_text()), proc
+
+
+def test_e2e_json_top_level_keys(quick_report):
+    """section5.json has exactly the top-level keys of issue 2, sec. 5."""
+    _, data, _ = quick_report
+    assert set(data) == TOP_KEYS
+
+
+def test_e2e_table_keys(quick_report):
+    """Table keys as in the issue; every value a finite positive RMS."""
+    _, data, _ = quick_report
+    for name, keys in (("table1", {"0.02", "0.2", "2"}), ("table2", {"0.001", "0.01", "0.1"})):
+        assert set(data[name]) == {"sinusoidal", "sawtooth"}, name
+        for kind, row in data[name].items():
+            assert set(row) == keys, (name, kind)
+            assert all(math.isfinite(v) and v > 0 for v in row.values())
+    assert set(data["table3"]) == {"sat", "ude1", "ude2"}
+    assert set(data["fig3"]) == {"conventional_peak_control", "modified_peak_control"}
+    assert set(data["bounds"]) == {"sigma_bound", "sigma_max_measured", "estimation_error_bound",
+                                   "estimation_error_max_measured"}
+    assert set(data["paper"]) == {"table1", "table2", "table3"}
+    assert data["paper"]["table3"] == {"sat": 4.524e-4, "ude1": 1.926e-4, "ude2": 6.475e-5}
+
+
+def test_e2e_assumptions_and_ablation(quick_report):
+    """Assumptions list at least the issue's values; ablation entries have exactly the four keys,
+    one per (gate_variable, integrator_policy) combination."""
+    _, data, _ = quick_report
+    missing = ASSUMPTION_KEYS - set(data["assumptions"])
+    assert not missing, f"assumptions lack {sorted(missing)}"
+    abl = data["ablation"]
+    for entry in abl:
+        assert set(entry) == {"gate_variable", "integrator_policy", "rms_sigma", "peak_control"}
+    combos = {(e["gate_variable"], e["integrator_policy"]) for e in abl}
+    assert combos == {(g, p) for g in ("sigma", "sigma_star") for p in ("integrate", "freeze", "reset", "bumpless")}
+
+
+def test_e2e_files_written(quick_report):
+    """section5.md and the PNG figures exist and are not empty; the Markdown shows the tables."""
+    out, _, _ = quick_report
+    md = (out / "section5.md").read_text()
+    assert "Table 1" in md and "Table 2" in md and "Table 3" in md and "Fig. 3" in md
+    pngs = sorted(out.glob("*.png"))
+    assert len(pngs) >= 4, [p.name for p in pngs]
+    for p in pngs:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", p.name
+
+
+def test_e2e_step_halving_changes_rms_below_1_percent(quick_report):
+    """Issue 2, sec. 3: halving the step changes every reported RMS value by less than 1 %."""
+    _, data, _ = quick_report
+    change = data["assumptions"]["step_convergence"]["max_relative_change"]
+    assert change < 0.01, f"step halving changes an RMS value by {100 * change:.3g} %"
+
+
+def test_e2e_report_claims_consistent(quick_report):
+    """The report's own numbers satisfy the paper's orderings (same claims as the short-run tests)."""
+    _, data, _ = quick_report
+    t1, t3, f3 = data["table1"], data["table3"], data["fig3"]
+    for kind in ("sinusoidal", "sawtooth"):
+        assert t1[kind]["0.02"] < t1[kind]["0.2"] < t1[kind]["2"]
+    assert t3["ude2"] < t3["ude1"] < t3["sat"]
+    assert f3["modified_peak_control"] < f3["conventional_peak_control"] / 50
