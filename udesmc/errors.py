@@ -10,6 +10,7 @@ from __future__ import annotations
 import difflib
 import math
 from collections.abc import Iterable
+from pathlib import Path
 
 import numpy as np
 
@@ -89,3 +90,15 @@ def integer_multiple(name: str, value: float, base: float, base_name: str, rtol:
             f"{name} = {value!r} is not allowed; allowed: a positive integer multiple of {base_name} = {base!r}"
         )
     return int(n)
+
+
+def out_folder(out, name: str = "--out") -> Path:
+    """``out`` as a Path if it is, or can be created as, a folder (checked before any work)."""
+    path = Path(out)
+    for p in (path, *path.parents):
+        if p.exists():
+            if not p.is_dir():
+                what = "it is a file" if p == path else f"{str(p)!r} is a file"
+                raise ConfigError(f"{name} = {str(out)!r} is not allowed; allowed: a folder ({what})")
+            break
+    return path

@@ -56,16 +56,41 @@ class IntegratorChain:
         self.cd, self.dd = np.asarray(cd), np.asarray(dd)[:, 0]
         self._cd_inv = np.linalg.inv(self.cd)
         self.state = np.zeros((batch, order))
+        self._fresh = np.ones(batch, dtype=bool)
+        self._any_fresh = True
 
     def reset(self, mask: np.ndarray | None = None) -> None:
-        """Zero the chain (all elements, or where ``mask`` is True)."""
+        """Restart the integrals (all elements, or where ``mask`` is True).
+
+        The integrals are zero at the next sample seen by :meth:`output` or
+        :meth:`advance`. With a direct feedthrough (``"foh"``, ``"bilinear"``,
+        ``"backward_diff"``) that needs that sample's sigma, so the restart is
+        completed there (:meth:`start`).
+        """
         if mask is None:
             self.state[:] = 0.0
-        else:
+            self._fresh[:] = True
+            self._any_fresh = True
+        elif mask.any():
             self.state[mask] = 0.0
+            self._fresh |= mask
+            self._any_fresh = True
+
+    def prepare(self, sigma: np.ndarray) -> None:
+        """Complete pending restarts with this sample's sigma (see :meth:`reset`)."""
+        if self._any_fresh:
+            self.start(sigma, self._fresh.copy())
+            self._fresh[:] = False
+            self._any_fresh = False
+
+    def start(self, sigma: np.ndarray, mask: np.ndarray | None = None) -> None:
+        """Make the integrals zero at the current sample (where ``mask``)."""
+        mask = np.ones(len(sigma), dtype=bool) if mask is None else mask
+        self.set_output(np.zeros((len(sigma), self.order)), sigma, mask)
 
     def output(self, sigma: np.ndarray) -> np.ndarray:
         """Integrals [I1, (I2)] at the current sample, shape (N, order)."""
+        self.prepare(sigma)
         return self.state @ self.cd.T + sigma[:, None] * self.dd
 
     def set_output(self, target: np.ndarray, sigma: np.ndarray, mask: np.ndarray) -> None:
@@ -75,6 +100,7 @@ class IntegratorChain:
 
     def advance(self, sigma: np.ndarray, mask: np.ndarray | None = None) -> None:
         """State update xi[k+1] = Ad xi[k] + Bd sigma[k] (only where ``mask``)."""
+        self.prepare(sigma)
         if self.order == 1:
             new = self.state * self.ad[0, 0]
             new += sigma[:, None] * self.bd[0]

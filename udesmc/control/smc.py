@@ -218,10 +218,9 @@ class SlidingModeController:
         c = config
 
         def per_element(name, value):
-            arr = np.broadcast_to(np.asarray(value, dtype=float), (self.batch,))
             if np.ndim(value) not in (0, 1) or (np.ndim(value) == 1 and len(value) not in (1, self.batch)):
                 raise errors.ConfigError(f"{name} has shape {np.shape(value)}; allowed: () or ({self.batch},)")
-            return np.array(arr)
+            return np.array(np.broadcast_to(np.asarray(value, dtype=float), (self.batch,)))
 
         self.k = per_element("k", c.k)
         self.eps = per_element("boundary_layer_width", c.boundary_layer_width)
@@ -292,6 +291,7 @@ class SlidingModeController:
     # ------------------------------------------------------------------- step
     def _ude(self, sig: np.ndarray) -> np.ndarray:
         """UDE branch u_n (eq. 25 or 30) from sigma* and the integrator state."""
+        self.chain.prepare(sig)
         state, gain = self.chain.state, self.ude_gain_state
         acc = self.ude_gain_sigma * sig
         acc += state[:, 0] * gain[:, 0]

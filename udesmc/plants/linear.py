@@ -53,7 +53,7 @@ class UncertainLinearPlant:
             "disturbance_input", disturbance_input, (n,))
         # matched decomposition: delta_A = b D, delta_b = b E
         bp = np.linalg.pinv(self.b[:, None])[0]
-        self.D = dA @ bp if dA.ndim == 2 else np.einsum("nij,i->nj", dA, bp)
+        self.D = bp @ dA if dA.ndim == 2 else np.einsum("i,nij->nj", bp, dA)
         self.E = db @ bp
         residual = np.max(np.abs(np.asarray(dA) - self.b[:, None] * self.D[..., None, :])) + np.max(
             np.abs(db - np.asarray(self.E)[..., None] * self.b))

@@ -6,7 +6,10 @@ Both plants share one interface, used by :func:`udesmc.simulation.rig.simulate_r
 * ``reset(x0)``: set the state [theta, alpha, theta', alpha'] (N, 4);
 * ``state(out)``: write the true state into ``out`` (N, 4);
 * ``step(voltage, disturbance)``: one physics step with the commanded voltage
-  (N,) held and the matched disturbance voltage (N,) applied as a torque.
+  (N,) held and the matched disturbance voltage (N,) applied as a torque;
+* ``advance(voltage, disturbance)``: one control period, ``disturbance`` of
+  shape (substeps, N) giving d at each physics step of the period (what the
+  loop calls; equal to ``substeps`` calls of ``step``).
 
 The input is the motor voltage in volts, clamped to +-voltage_limit (the
 amplifier) where a limit is set; the disturbance is not clamped (it is not a
@@ -15,9 +18,11 @@ voltage the amplifier produces: it models load torques in volt units, eq. 2).
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 
 import mujoco
+from mujoco import rollout as mj_rollout
 import numpy as np
 from scipy import linalg
 
@@ -27,8 +32,16 @@ from udesmc.rig.builder import ModelOptions, build_model
 from udesmc.rig.parameters import RigParameters, disturbance_torque_per_volt
 
 
+#: how a MujocoRig advances its N plants (see MujocoRig)
+STEPPING = ("auto", "loop", "rollout")
+#: "auto" uses mujoco.rollout from this batch size up (below it the Python loop is faster)
+ROLLOUT_MIN_BATCH = 8
+_ROLLOUT_CONTROL = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_QFRC_APPLIED)
+_FULL_STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+
 class MujocoRig:
-    """N MuJoCo rigs (one MjData each; models may differ per plant).
+    """N MuJoCo rigs (models may differ per plant), advanced in lockstep.
 
     Parameters
     ----------
@@ -37,9 +50,23 @@ class MujocoRig:
     options : ModelOptions
         Model switches (spring, inductance, friction, delay, voltage limit,
         timestep, integrator), shared by the batch.
+    stepping : {"auto", "loop", "rollout"}
+        ``"loop"``: one MjData per plant, ``mj_step`` in a Python loop.
+        ``"rollout"``: ``mujoco.rollout`` with a persistent thread pool; one
+        call per control period advances all N plants ``substeps`` physics
+        steps with the voltage held, from a full-physics state vector per
+        plant (time, qpos, qvel, act, actuator history). Same results as the
+        loop to round-off when the model has no constraints; with constraints
+        (Coulomb/LuGre friction loss) the solver warm start is not carried
+        between periods, so results agree only to the solver tolerance and
+        ``"auto"`` keeps the loop. ``"auto"`` (default): rollout for
+        N >= ``ROLLOUT_MIN_BATCH`` and no constraints, else the loop.
+    threads : int or None
+        Rollout threads (None: the CPU count, capped at 8 and at N).
     """
 
-    def __init__(self, params: Sequence[RigParameters], options: ModelOptions):
+    def __init__(self, params: Sequence[RigParameters], options: ModelOptions, stepping: str = "auto",
+                 threads: int | None = None):
         if len(params) == 0:
             raise errors.ConfigError("params = [] is not allowed; allowed: at least one RigParameters")
         self.params, self.options = tuple(params), options
@@ -61,31 +88,83 @@ class MujocoRig:
         self._theta_dof = int(theta.dofadr[0])
         self._motor = m.actuator("motor").id
         self._torque_per_volt = np.array([disturbance_torque_per_volt(p) for p in self.params])
+        errors.choice("stepping", stepping, STEPPING)
+        constrained = bool(m.dof_frictionloss.any() or m.jnt_limited.any() or m.neq or m.ntendon
+                           or (m.geom_contype | m.geom_conaffinity).any())
+        if stepping == "auto":
+            stepping = "rollout" if self.batch >= ROLLOUT_MIN_BATCH and not constrained else "loop"
+        self.stepping = stepping
+        if stepping == "rollout":
+            if threads is None:
+                threads = min(os.cpu_count() or 1, 8, self.batch)
+            if not isinstance(threads, (int, np.integer)) or threads < 0:
+                raise errors.ConfigError(f"threads = {threads!r} is not allowed; allowed: an integer >= 0")
+            self.threads = int(threads)
+            self._pool = mj_rollout.Rollout(nthread=self.threads)
+            self._thread_datas = [mujoco.MjData(m) for _ in range(max(1, self.threads))]
+            nstate = mujoco.mj_stateSize(m, _FULL_STATE)
+            self._full = np.zeros((self.batch, nstate))
+            # offsets in the full-physics state vector: [time, qpos, qvel, act, ...]
+            self._state_pos = 1 + self._qpos
+            self._state_vel = 1 + m.nq + self._qvel
+            self._ctrl_buf = np.zeros((self.batch, 0, m.nu + m.nv))
+            self._out_buf = np.zeros((self.batch, 0, nstate))
 
     def reset(self, x0=None) -> None:
         x0 = np.zeros((self.batch, 4)) if x0 is None else np.broadcast_to(np.asarray(x0, float), (self.batch, 4))
-        for m, d, x in zip(self.models, self.datas, x0):
+        for i, (m, d, x) in enumerate(zip(self.models, self.datas, x0)):
             mujoco.mj_resetData(m, d)
             d.qpos[self._qpos] = x[:2]
             d.qvel[self._qvel] = x[2:]
             mujoco.mj_forward(m, d)
+            if self.stepping == "rollout":
+                mujoco.mj_getState(m, d, self._full[i], _FULL_STATE)
 
     def state(self, out: np.ndarray) -> np.ndarray:
+        if self.stepping == "rollout":
+            out[:, :2] = self._full[:, self._state_pos]
+            out[:, 2:] = self._full[:, self._state_vel]
+            return out
         for i, d in enumerate(self.datas):
             out[i, :2] = d.qpos[self._qpos]
             out[i, 2:] = d.qvel[self._qvel]
         return out
 
     def step(self, voltage: np.ndarray, disturbance: np.ndarray) -> None:
+        self.advance(voltage, np.asarray(disturbance)[None, :])
+
+    def advance(self, voltage: np.ndarray, disturbance: np.ndarray) -> None:
+        """One control period: ``len(disturbance)`` physics steps with ``voltage`` held."""
         tpv, dof, act = self._torque_per_volt, self._theta_dof, self._motor
-        for i, (m, d) in enumerate(zip(self.models, self.datas)):
-            d.ctrl[act] = voltage[i]          # MuJoCo clamps to ctrlrange
-            d.qfrc_applied[dof] = disturbance[i] * tpv[i]
-            mujoco.mj_step(m, d)
+        if self.stepping == "rollout":
+            substeps = disturbance.shape[0]
+            if self._ctrl_buf.shape[1] != substeps:
+                self._ctrl_buf = np.zeros((self.batch, substeps, self._ctrl_buf.shape[2]))
+                self._out_buf = np.zeros((self.batch, substeps, self._full.shape[1]))
+            ctrl = self._ctrl_buf
+            ctrl[:, :, act] = voltage[:, None]                           # MuJoCo clamps to ctrlrange
+            ctrl[:, :, self.models[0].nu + dof] = (disturbance * tpv).T  # qfrc_applied on theta
+            self._pool.rollout(self.models, self._thread_datas, self._full, ctrl, control_spec=_ROLLOUT_CONTROL,
+                               nstep=substeps, state=self._out_buf, skip_checks=True)
+            self._full[:] = self._out_buf[:, -1]
+            return
+        for j in range(disturbance.shape[0]):
+            dj = disturbance[j]
+            for i, (m, d) in enumerate(zip(self.models, self.datas)):
+                d.ctrl[act] = voltage[i]          # MuJoCo clamps to ctrlrange
+                d.qfrc_applied[dof] = dj[i] * tpv[i]
+                mujoco.mj_step(m, d)
 
     def warnings(self) -> int:
-        """Total MuJoCo warnings raised so far (all plants)."""
-        return int(sum(int(w.number) for d in self.datas for w in d.warning))
+        """Total MuJoCo warnings raised so far (all plants; with rollout, those
+        raised in the rollout threads' data)."""
+        datas = self.datas + (self._thread_datas if self.stepping == "rollout" else [])
+        return int(sum(int(w.number) for d in datas for w in d.warning))
+
+    def close(self) -> None:
+        """Stop the rollout thread pool (if any)."""
+        if self.stepping == "rollout":
+            self._pool.close()
 
 
 class AnalyticRig:
@@ -132,5 +211,13 @@ class AnalyticRig:
         else:
             self.x = np.einsum("nj,nji->ni", self.x, self._phiT) + v[:, None] * self._gam
 
+    def advance(self, voltage: np.ndarray, disturbance: np.ndarray) -> None:
+        """One control period: ``len(disturbance)`` exact steps with ``voltage`` held."""
+        for dj in disturbance:
+            self.step(voltage, dj)
+
     def warnings(self) -> int:
         return 0
+
+    def close(self) -> None:
+        pass

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from udesmc.errors import out_folder as check_out_dir
+
 
 def jsonable(value):
     """Convert numpy scalars/arrays (recursively) to plain Python for json."""
@@ -50,7 +52,7 @@ class ReportWriter:
     """
 
     def __init__(self, out):
-        self.out = Path(out)
+        self.out = check_out_dir(out)
         self._files: dict[str, bytes] = {}
 
     def json(self, name: str, obj) -> None:
@@ -70,10 +72,7 @@ class ReportWriter:
         plt.close(fig)
 
     def commit(self) -> list[Path]:
-        if self.out.exists() and not self.out.is_dir():
-            from udesmc.errors import ConfigError
-
-            raise ConfigError(f"--out = {str(self.out)!r} is not allowed; allowed: a folder (it is a file)")
+        check_out_dir(self.out)
         written = []
         for name, data in self._files.items():
             path = self.out / name

@@ -20,7 +20,7 @@ from udesmc import __version__, errors, metrics
 from udesmc.control import ControllerConfig, SlidingModeController
 from udesmc.plants import UncertainLinearPlant
 from udesmc.reproduce import definitions
-from udesmc.reproduce.output import ReportWriter, figure, fmt, md_table
+from udesmc.reproduce.output import ReportWriter, check_out_dir, figure, fmt, md_table
 from udesmc.signals import Disturbance, DisturbanceBank
 from udesmc.simulation import simulate_linear
 
@@ -332,6 +332,7 @@ def _plots(writer: ReportWriter, d, s, batches, results):
 
 def reproduce(out="results", quick: bool = False, workers: int = 2) -> list:
     """Run the Sec. 5 study and write ``section5.json``, ``section5.md`` and figures into ``out``."""
+    check_out_dir(out)
     t_start = time.perf_counter()
     d = definitions.load("section5")
     s = _setup(d, quick)

@@ -14,7 +14,7 @@ import numpy as np
 
 from udesmc import __version__
 from udesmc.reproduce import definitions
-from udesmc.reproduce.output import ReportWriter, figure, fmt, md_table
+from udesmc.reproduce.output import ReportWriter, check_out_dir, figure, fmt, md_table
 from udesmc.testbed import config as cfgmod
 from udesmc.testbed.scenario import TAU_LAYER, boundary_layer_width, recording_series, run_scenarios, true_parameters
 from udesmc.testbed.run import package_versions
@@ -48,6 +48,7 @@ def _run_batch(item):
 
 def reproduce(out="results", quick: bool = False, workers: int = 2) -> list:
     """Run the Sec. 6 study and write ``section6.json``, ``section6.md``, figures and ``section6.rrd``."""
+    check_out_dir(out)
     t_start = time.perf_counter()
     d = definitions.load("section6")
     batches = _configs(d, quick)

@@ -41,6 +41,7 @@ import mujoco
 import numpy as np
 from scipy import linalg, signal
 
+from udesmc.errors import out_folder
 from udesmc.rig import analytic
 from udesmc.rig.builder import build_model, build_scene_spec, model_directory, spring_geometry
 from udesmc.rig.parameters import RigParameters
@@ -443,6 +444,7 @@ def _spring_plot(result: ValidationResult, handle) -> None:
 
 def validate_model(out: str | os.PathLike = "results") -> list[Path]:
     """Run the validation and write the JSON, Markdown and PNG files into ``out``; return their paths."""
+    out_folder(out)
     start = time.perf_counter()
     result = run_validation()
     elapsed = time.perf_counter() - start

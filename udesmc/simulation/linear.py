@@ -53,7 +53,10 @@ def simulate_linear(plant: UncertainLinearPlant, controller: SlidingModeControll
     delta = h if integration_step is None else errors.positive("integration_step", integration_step)
     substeps = errors.integer_multiple("sample_time", h, delta, "integration_step")
     N, n = controller.batch, plant.n
-    x = np.array(np.broadcast_to(np.asarray(x0, dtype=float), (N, n)))
+    x0_arr = np.asarray(x0, dtype=float)
+    if x0_arr.shape not in ((n,), (N, n), (1, n)):
+        raise errors.ConfigError(f"x0 has shape {x0_arr.shape}; allowed: ({n},) or ({N}, {n})")
+    x = np.array(np.broadcast_to(x0_arr, (N, n)))
     if not np.all(np.isfinite(x)):
         raise errors.ConfigError(f"x0 = {x0!r} is not allowed; allowed: finite reals")
     if not isinstance(decimate, (int, np.integer)) or decimate < 1:
@@ -73,50 +76,60 @@ def simulate_linear(plant: UncertainLinearPlant, controller: SlidingModeControll
     sig = controller.signals
     Q = len(nodes)
     t_all = np.arange(samples) * h
-    for k0 in range(0, samples, BLOCK):
-        k1 = min(samples, k0 + BLOCK)
-        tk = t_all[k0:k1]
-        vk = disturbance(tk)
-        vq = disturbance((tk[:, None] + nodes[None, :]).ravel()).reshape(N, k1 - k0, Q)
-        vq = np.ascontiguousarray(vq.transpose(1, 0, 2))  # (block, N, Q)
-        for k in range(k0, k1):
-            u = controller.step(k * h, x)
-            if k % decimate == 0:
-                j = k // decimate
-                if rec["x"]:
-                    traj.x[:, j] = x
-                if rec["u"]:
-                    traj.u[:, j] = u
-                if rec["sigma"]:
-                    traj.sigma[:, j] = sig.sigma
-                if rec["sigma_star"]:
-                    traj.sigma_star[:, j] = sig.sigma_star
-                if rec["u_eq"]:
-                    traj.u_eq[:, j] = sig.u_eq
-                if rec["u_n"]:
-                    traj.u_n[:, j] = sig.u_n
-                if rec["e_hat"]:
-                    traj.e_hat[:, j] = sig.e_hat
-                if rec["branch"]:
-                    traj.branch[:, j] = sig.branch
-                if rec["disturbance"]:
-                    traj.disturbance[:, j] = vk[:, k - k0]
-                if online_e:
-                    traj.e_true[:, j] = plant.lumped_uncertainty(x, u, vk[:, k - k0])
-            if shared:
-                x = x @ phiT + u[:, None] * gam + vq[k - k0] @ psi
-            else:
-                x = (np.einsum("nij,nj->ni", phi, x) + u[:, None] * gam
-                     + np.einsum("nq,nqi->ni", vq[k - k0], psi))
-        if not (np.all(np.isfinite(x)) and np.max(np.abs(x)) < DIVERGENCE_LIMIT):
-            _raise_diverged(x, k1 * h)
+    with np.errstate(over="ignore", invalid="ignore"):  # divergence is reported, not warned about
+        for k0 in range(0, samples, BLOCK):
+            k1 = min(samples, k0 + BLOCK)
+            tk = t_all[k0:k1]
+            vk = disturbance(tk)
+            vq = disturbance((tk[:, None] + nodes[None, :]).ravel()).reshape(N, k1 - k0, Q)
+            vq = np.ascontiguousarray(vq.transpose(1, 0, 2))  # (block, N, Q)
+            for k in range(k0, k1):
+                u = controller.step(k * h, x)
+                if k % decimate == 0:
+                    j = k // decimate
+                    if rec["x"]:
+                        traj.x[:, j] = x
+                    if rec["u"]:
+                        traj.u[:, j] = u
+                    if rec["sigma"]:
+                        traj.sigma[:, j] = sig.sigma
+                    if rec["sigma_star"]:
+                        traj.sigma_star[:, j] = sig.sigma_star
+                    if rec["u_eq"]:
+                        traj.u_eq[:, j] = sig.u_eq
+                    if rec["u_n"]:
+                        traj.u_n[:, j] = sig.u_n
+                    if rec["e_hat"]:
+                        traj.e_hat[:, j] = sig.e_hat
+                    if rec["branch"]:
+                        traj.branch[:, j] = sig.branch
+                    if rec["disturbance"]:
+                        traj.disturbance[:, j] = vk[:, k - k0]
+                    if online_e:
+                        traj.e_true[:, j] = plant.lumped_uncertainty(x, u, vk[:, k - k0])
+                if shared:
+                    x = x @ phiT + u[:, None] * gam + vq[k - k0] @ psi
+                else:
+                    x = (np.einsum("nij,nj->ni", phi, x) + u[:, None] * gam
+                         + np.einsum("nq,nqi->ni", vq[k - k0], psi))
+            if not (np.all(np.isfinite(x)) and np.max(np.abs(x)) < DIVERGENCE_LIMIT):
+                _raise_diverged(traj, rec["x"], decimate, k0, x, k1 * h, h)
     if post_e:
         traj.e_true[:] = plant.lumped_uncertainty(traj.x, traj.u, traj.disturbance)
     return traj
 
 
-def _raise_diverged(x: np.ndarray, t: float):
-    """Raise with the time and the state of the first bad run."""
+def _raise_diverged(traj: Trajectory, have_x: bool, decimate: int, k0: int, x: np.ndarray, t_end: float, h: float):
+    """Raise with the time and state of the first recorded sample beyond the limit
+    (or the state at the end of the block when x is not recorded)."""
+    if have_x:
+        j0 = k0 // decimate
+        block = traj.x[:, j0:]
+        bad = ~np.isfinite(block).all(axis=2) | (np.abs(np.nan_to_num(block, nan=np.inf)).max(axis=2) >= DIVERGENCE_LIMIT)
+        if bad.any():
+            j = int(np.nonzero(bad.any(axis=0))[0][0])
+            run = int(np.nonzero(bad[:, j])[0][0])
+            raise errors.SimulationDiverged((j0 + j) * decimate * h, block[run, j], where=f"x of run {run}")
     bad = ~np.isfinite(x).all(axis=1) | (np.abs(np.nan_to_num(x, nan=np.inf)).max(axis=1) >= DIVERGENCE_LIMIT)
     run = int(np.argmax(bad))
-    raise errors.SimulationDiverged(t, x[run], where=f"x of run {run}")
+    raise errors.SimulationDiverged(t_end, x[run], where=f"x of run {run}")

@@ -89,6 +89,8 @@ def simulate_rig(plant, controller, sensors: Sensors, disturbance, t_final: floa
         if substeps > 1:
             d_phys = disturbance((tk[:, None] + dt_phys * np.arange(substeps)[None, :]).ravel())
             d_phys = np.ascontiguousarray(d_phys.reshape(N, k1 - k0, substeps).transpose(1, 2, 0))
+        else:
+            d_phys = np.ascontiguousarray(traj.disturbance[:, k0:k1].T)[:, None, :]
         for k in range(k0, k1):
             plant.state(x_true)
             u = controller.step(k * h, sensors.measure(x_true))
@@ -107,16 +109,10 @@ def simulate_rig(plant, controller, sensors: Sensors, disturbance, t_final: floa
             if delay_samples:
                 pending[k % (delay_samples + 1)] = u
                 u = pending[(k + 1) % (delay_samples + 1)]
-            if substeps == 1:
-                plant.step(u, traj.disturbance[:, k])
-            else:
-                for j in range(substeps):
-                    plant.step(u, d_phys[k - k0, j])
+            plant.advance(u, d_phys[k - k0])  # one control period: substeps physics steps
         plant.state(x_true)
-        if not (np.all(np.isfinite(x_true)) and np.max(np.abs(x_true)) < DIVERGENCE_LIMIT):
-            bad = int(np.argmax(~np.isfinite(x_true).all(axis=1) | (np.abs(np.nan_to_num(x_true, nan=np.inf)).max(axis=1) >= DIVERGENCE_LIMIT)))
-            raise errors.SimulationDiverged(min(k1, samples - 1) * h, x_true[bad],
-                                            where=f"[theta, alpha, theta', alpha'] of plant {bad}")
+        if not (np.all(np.isfinite(x_true)) and np.max(np.abs(x_true)) < DIVERGENCE_LIMIT) or plant.warnings():
+            _raise_diverged(xta, k0, x_true, min(k1, samples - 1) * h, h, plant.warnings())
         if progress is not None:
             progress(k1 / samples)
     T = analytic.phase_variable_transform(nominal)
@@ -131,6 +127,21 @@ def simulate_rig(plant, controller, sensors: Sensors, disturbance, t_final: floa
                       saturated=np.zeros_like(traj.u, dtype=bool) if lim is None else np.abs(applied) > lim)
     traj.e_true[:] = lumped_uncertainty(xta, traj.u, volts, traj.disturbance, nominal, plant_params(plant))
     return traj
+
+
+def _raise_diverged(xta, k0, x_now, t_end, h, warnings):
+    """Raise with the first recorded sample beyond the limit; MuJoCo warnings
+    (e.g. a bad qacc, after which MuJoCo silently resets the state) count as divergence."""
+    block = xta[:, k0:]
+    bad = ~np.isfinite(block).all(axis=2) | (np.abs(np.nan_to_num(block, nan=np.inf)).max(axis=2) >= DIVERGENCE_LIMIT)
+    where = "[theta, alpha, theta', alpha']"
+    if bad.any():
+        k = int(np.nonzero(bad.any(axis=0))[0][0])
+        run = int(np.nonzero(bad[:, k])[0][0])
+        raise errors.SimulationDiverged((k0 + k) * h, block[run, k], where=f"{where} of plant {run}")
+    run = int(np.argmax(~np.isfinite(x_now).all(axis=1) | (np.abs(np.nan_to_num(x_now, nan=np.inf)).max(axis=1) >= DIVERGENCE_LIMIT)))
+    extra = f" ({warnings} MuJoCo warnings)" if warnings else ""
+    raise errors.SimulationDiverged(t_end, x_now[run], where=f"{where} of plant {run}{extra}")
 
 
 def plant_params(plant) -> Sequence[RigParameters]:

@@ -16,7 +16,7 @@ from importlib import metadata
 from pathlib import Path
 
 from udesmc import errors
-from udesmc.reproduce.output import ReportWriter, jsonable
+from udesmc.reproduce.output import ReportWriter, check_out_dir
 from udesmc.testbed import config as cfgmod
 from udesmc.testbed.scenario import TAU_LAYER, boundary_layer_width, recording_series, run_scenarios
 
@@ -68,9 +68,7 @@ def run(config_file=None, assignments=(), out=None, spawn: bool = False, progres
     """Simulate, record and summarise one run; returns (paths written, summary text)."""
     config = cfgmod.load_toml(config_file) if config_file else cfgmod.TestbedConfig()
     config = cfgmod.apply_overrides(config, list(assignments))
-    out_dir = Path(out) if out else default_out_dir()
-    if out_dir.exists() and not out_dir.is_dir():
-        raise errors.ConfigError(f"--out = {str(out_dir)!r} is not allowed; allowed: a folder (it is a file)")
+    out_dir = check_out_dir(out) if out else default_out_dir()
     t0 = time.perf_counter()
     result = run_scenarios([config], progress=_Progress(progress))
     t_sim = time.perf_counter() - t0

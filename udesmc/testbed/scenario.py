@@ -133,8 +133,10 @@ class ScenarioResult:
         return len(self.configs)
 
 
-def build(configs: list[TestbedConfig], engine: str | None = None):
-    """(plant, controller, sensors, disturbance, design) for a batch of configs."""
+def build(configs: list[TestbedConfig], engine: str | None = None, stepping: str = "auto"):
+    """(plant, controller, sensors, disturbance, design) for a batch of configs.
+
+    ``stepping`` selects how a MuJoCo batch is advanced (see :class:`MujocoRig`)."""
     if not configs:
         raise errors.ConfigError("configs = [] is not allowed; allowed: at least one config")
     _check_batchable(configs)
@@ -157,7 +159,7 @@ def build(configs: list[TestbedConfig], engine: str | None = None):
     true = [true_parameters(x) for x in configs]
     engine = engine or cfg.plant.engine
     if engine == "mujoco":
-        plant = MujocoRig(true, model_options(cfg))
+        plant = MujocoRig(true, model_options(cfg), stepping=stepping)
     else:
         plant = AnalyticRig(true, cfg.plant.timestep, cfg.plant.voltage_limit or None)
     sensors = Sensors(cfg.sensors, c.sample_time, N)
@@ -166,12 +168,16 @@ def build(configs: list[TestbedConfig], engine: str | None = None):
     return plant, controller, sensors, disturbance, des
 
 
-def run_scenarios(configs: list[TestbedConfig], engine: str | None = None, progress=None) -> ScenarioResult:
+def run_scenarios(configs: list[TestbedConfig], engine: str | None = None, progress=None,
+                  stepping: str = "auto") -> ScenarioResult:
     """Run the configs as one batch and compute their metrics."""
-    plant, controller, sensors, disturbance, des = build(configs, engine)
-    traj = simulate_rig(plant, controller, sensors, disturbance, configs[0].run.t_final,
-                        nominal=des.nominal, progress=progress,
-                        delay_samples=configs[0].plant.computation_delay_samples)
+    plant, controller, sensors, disturbance, des = build(configs, engine, stepping)
+    try:
+        traj = simulate_rig(plant, controller, sensors, disturbance, configs[0].run.t_final,
+                            nominal=des.nominal, progress=progress,
+                            delay_samples=configs[0].plant.computation_delay_samples)
+    finally:
+        plant.close()
     return ScenarioResult(list(configs), des, traj, run_metrics(traj, configs[0].plant.voltage_limit or None))
 
 
