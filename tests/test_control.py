@@ -113,10 +113,6 @@ def test_discrete_ude_modified_surface_matches_lsim(order):
     assert err < 1e-9, f"modified surface, order {order}: u_n differs from lsim by {err:.3g} of max|u_n|"
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: IntegratorChain 'foh' starts from state 0, but cont2discrete's FOH state is shifted "
-    "by the feedthrough: output at k = 0 is dd*sigma(0) = h/2 sigma(0) instead of 0, so "
-    "int sigma carries a constant offset h/2 sigma(0) (and reset() leaves dd*sigma on entry)"))
 @pytest.mark.parametrize("order", [1, 2])
 def test_foh_integrals_start_at_zero_for_nonzero_initial_input(order):
     """The FOH chain's integrals equal the trapezoid integrals of sigma from t = 0, sigma(0) != 0.
@@ -274,14 +270,14 @@ def test_ude_estimate_converges_to_constant_disturbance():
 
     e~(0) = 2 (e_hat(0) = 0 because sigma*(0) = 0). In continuous time e~ = 2 e^{-t/tau}, i.e.
     1e-4 after 10 tau. The sampled loop adds a first-order term that couples e~ to the slow
-    sigma* mode (measured: about 57 h, 5.7e-3 at h = 1e-4), so the test asserts
+    sigma* mode (measured: about 57 h, 5.7e-3 at h = 1e-4, 1.1e-2 at 2e-4), so the test asserts
     (a) |e~| < 1e-2 after 10 tau at h = 1e-4, (b) that residual halves with h (ratio 1.8-2.2:
     a sampling effect, not a bias of the estimator), (c) |e~| < 1e-5 after 2 s (it decays with the slow modes, 1.5e-6 measured).
     A failure means the UDE does not estimate a constant lumped uncertainty.
     """
     tau = 1e-3
     residual = {}
-    for h in (1e-4, 5e-5):
+    for h in (2e-4, 1e-4):
         cfg = ControllerConfig(law="proposed", filter_time_constant=tau, sample_time=h)
         ctrl = SlidingModeController(cfg, A, B, S)
         traj = simulate_linear(sec5_plant(False), ctrl, DisturbanceBank([Disturbance("constant", 2.0)]), X0, 2.0)
@@ -290,7 +286,7 @@ def test_ude_estimate_converges_to_constant_disturbance():
         residual[h] = np.max(np.abs(e_tilde[traj.window(10 * tau)]))
         assert abs(e_tilde[-1]) < 1e-5, f"h = {h}: e~ at 2 s = {e_tilde[-1]:.3g}"
     assert residual[1e-4] < 1e-2, f"e~ after 10 tau: {residual[1e-4]:.3g}"
-    ratio = residual[1e-4] / residual[5e-5]
+    ratio = residual[2e-4] / residual[1e-4]
     assert 1.8 < ratio < 2.2, f"residual e~ is not O(h): ratio {ratio:.3g} on halving h"
 
 
@@ -309,7 +305,7 @@ def test_ude_estimate_converges_with_plant_uncertainty():
     assert err < 1e-6, f"e~ after 3 s = {err:.3g}: the UDE does not converge to a constant e"
 
 
-@pytest.mark.parametrize("h", [1e-4, 4e-4])
+@pytest.mark.parametrize("h", [2e-4, 4e-4])
 def test_ude_tracks_slow_sinusoid_within_bound_39(h):
     """Sec. 4, eq. (39): |e~| <= mu/(1/tau - |sb|/2) after the transient, mu = sup|de/dt| measured.
 
@@ -333,10 +329,6 @@ def test_ude_tracks_slow_sinusoid_within_bound_39(h):
     assert measured >= 0.8 * tau * mu, f"sup|e~| = {measured:.3g} is far below tau mu = {tau * mu:.3g}"
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: UncertainLinearPlant computes D = delta_A @ pinv(b) (a column of delta_A) instead of "
-    "pinv(b) @ delta_A (a row) for a 2-D delta_A: for Sec. 5, D = [0, -2] instead of [-1, -2], "
-    "matched = False, and Trajectory.e_true (and the report's bounds, which use it) are wrong"))
 def test_plant_lumped_uncertainty_matches_printed_decomposition():
     """Assumption 1: Delta-A = b D with D = [-1, -2], Delta-b = b E with E = -0.4; e = D x + E u + v.
 

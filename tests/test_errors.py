@@ -123,10 +123,6 @@ def test_option_tuple_of_wrong_length():
         SlidingModeController(cfg, A, B, S, batch=2)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: SlidingModeController.per_element broadcasts before checking the shape, so an (M,) "
-    "parameter array with M != batch raises numpy's bare 'operands could not be broadcast' "
-    "ValueError instead of the ConfigError 'k has shape (3,); allowed: () or (2,)'"))
 def test_parameter_array_of_wrong_length():
     """k of shape (3,) with batch = 2: ConfigError naming k and its shape."""
     with pytest.raises(ConfigError, match=r"k has shape \(3,\)"):
@@ -172,9 +168,6 @@ def test_simulation_bad_input(kw, match):
         _sim(**kw)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: simulate_linear broadcasts x0 with np.broadcast_to before any check, so x0 of the wrong "
-    "length raises numpy's bare broadcast ValueError, not a ConfigError naming x0 and its shape"))
 def test_simulation_x0_wrong_shape():
     with pytest.raises(ConfigError, match=r"x0"):
         _sim(x0=(1.0, 0.0, 0.0))
@@ -211,11 +204,6 @@ def test_divergence_raises_with_time_and_state():
 
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: simulate_linear checks divergence only once per BLOCK (2048 samples): a fast divergence "
-    "overflows to inf/NaN first, so SimulationDiverged reports t = 20.48 s (the block end) and "
-    "state [nan, nan] instead of the first sample with |x| >= DIVERGENCE_LIMIT (1e8), and numpy "
-    "emits overflow RuntimeWarnings"))
 def test_fast_divergence_reports_finite_state_near_the_limit():
     """Eigenvalue ~ 50.5 /s, h = 0.01: x grows ~1.66x per sample, so the first sample past 1e8
     has |x| < 1e8 * 1.7 and t < 0.5 s (1e8 is reached after about ln(1e8)/50.5 = 0.37 s)."""
@@ -253,11 +241,6 @@ def test_cli_out_is_an_existing_file(tmp_path):
     assert target.read_text() == "keep me"
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: an output folder below an existing FILE (file/sub) is not checked: ReportWriter.commit's "
-    "mkdir raises NotADirectoryError, which the CLI does not catch, so `udesmc reproduce section5 "
-    "--out file/sub` computes the whole run and then exits 1 with a traceback instead of exit 2 "
-    "and one line"))
 def test_report_writer_out_below_an_existing_file(tmp_path):
     """The writer behind every --out: a folder that cannot be created is a ConfigError naming --out.
 
@@ -267,9 +250,9 @@ def test_report_writer_out_below_an_existing_file(tmp_path):
 
     target = tmp_path / "afile"
     target.write_text("")
-    writer = ReportWriter(target / "sub")
-    writer.text("x.md", "x")
     with pytest.raises(ConfigError, match=r"--out"):
+        writer = ReportWriter(target / "sub")
+        writer.text("x.md", "x")
         writer.commit()
 
 

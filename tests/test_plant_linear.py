@@ -93,8 +93,8 @@ def test_batched_uncertainty_per_element():
 
 
 def test_batched_lumped_uncertainty_is_the_matched_decomposition():
-    """With a 3-D delta_A (the path that decomposes correctly), e = D x + E u + v with D = [-1, -2],
-    E = -0.4 for the Sec. 5 plant (1e-14). See test_control's strict xfail for the 2-D path."""
+    """With a 3-D delta_A (one per element), e = D x + E u + v with D = [-1, -2], E = -0.4 for the
+    Sec. 5 plant (1e-14); test_control checks the 2-D path."""
     plant = UncertainLinearPlant(A, B, DELTA_A[None], DELTA_B)
     assert plant.matched
     x = np.array([[1.0, 0.0]])

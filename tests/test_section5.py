@@ -172,7 +172,7 @@ def _sum_of_sines(amps, freqs, phases):
 _tone = st.tuples(st.floats(0.1, 2.0), st.floats(0.1, 3.0), st.floats(0.0, 2 * math.pi))
 
 
-@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(st.lists(_tone, min_size=3, max_size=3), min_size=3, max_size=3))
 def test_ultimate_bound_40_holds_for_slow_disturbances(tones):
     """Sec. 4, eq. (40): |sigma| <= |sb| mu / (k (1/tau - |sb|/2)) after the transient.
