@@ -107,3 +107,9 @@ def md_table(header: list[str], rows: list[list]) -> str:
     for r in rows:
         out.append("| " + " | ".join(c if isinstance(c, str) else fmt(c) for c in r) + " |")
     return "\n".join(out)
+
+
+def short_json(value, limit: int = 160) -> str:
+    """``value`` as compact JSON, cut to ``limit`` characters (for table cells)."""
+    text = json.dumps(jsonable(value))
+    return text if len(text) < limit else text[: limit - 3] + "..."

@@ -20,7 +20,7 @@ from udesmc import __version__, errors, metrics
 from udesmc.control import ControllerConfig, SlidingModeController
 from udesmc.plants import UncertainLinearPlant
 from udesmc.reproduce import definitions
-from udesmc.reproduce.output import ReportWriter, check_out_dir, figure, fmt, md_table
+from udesmc.reproduce.output import ReportWriter, check_out_dir, short_json, figure, fmt, md_table
 from udesmc.signals import Disturbance, DisturbanceBank
 from udesmc.simulation import simulate_linear
 
@@ -524,16 +524,8 @@ def _markdown(d, s, r, results, abl_extra, elapsed, quick) -> str:
     lines += ["## Figures", "", "![Fig. 2](section5_fig2_sat.png)", "", "![Fig. 4](section5_fig4_ude1.png)", "",
               "![Fig. 5](section5_fig5_ude2.png)", ""]
     lines += ["## Assumptions (values used)", "", md_table(["parameter", "value"], [
-        [k, f"`{_short(v)}`"] for k, v in a.items() if k not in ("step_convergence",)]), "",
+        [k, f"`{short_json(v, 160)}`"] for k, v in a.items() if k not in ("step_convergence",)]), "",
         "Reasons for each are in `docs/assumptions.md`.", ""]
     lines += ["## Batch timings", "", md_table(["batch", "runs", "seconds"], [
         [k, str(len(v.metrics.get("rms_sigma", []))), v.seconds] for k, v in results.items()]), ""]
     return "\n".join(lines)
-
-
-def _short(v) -> str:
-    from udesmc.reproduce.output import jsonable
-    import json
-
-    text = json.dumps(jsonable(v))
-    return text if len(text) < 160 else text[:157] + "..."

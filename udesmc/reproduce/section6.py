@@ -14,7 +14,7 @@ import numpy as np
 
 from udesmc import __version__
 from udesmc.reproduce import definitions
-from udesmc.reproduce.output import ReportWriter, check_out_dir, figure, fmt, md_table
+from udesmc.reproduce.output import ReportWriter, check_out_dir, short_json, figure, fmt, md_table
 from udesmc.testbed import config as cfgmod
 from udesmc.testbed.scenario import TAU_LAYER, boundary_layer_width, recording_series, run_scenarios, true_parameters
 from udesmc.testbed.run import package_versions
@@ -214,15 +214,6 @@ def _markdown(d, r, timing, elapsed, quick) -> str:
               "", "## Figures", "", "![Fig. 7](section6_fig7_tau10ms.png)", "", "![Fig. 8](section6_fig8_tau1ms.png)", "",
               "The MuJoCo runs are also in `section6.rrd` side by side (`rerun section6.rrd`).", "",
               "## Assumptions (values used)", "",
-              md_table(["parameter", "value"], [[k, f"`{_short(v)}`"] for k, v in a.items() if k != "versions"]), "",
+              md_table(["parameter", "value"], [[k, f"`{short_json(v, 200)}`"] for k, v in a.items() if k != "versions"]), "",
               "## Batch timings", "", md_table(["batch", "seconds"], [[k, v] for k, v in timing.items()]), ""]
     return "\n".join(lines)
-
-
-def _short(v) -> str:
-    import json
-
-    from udesmc.reproduce.output import jsonable
-
-    text = json.dumps(jsonable(v))
-    return text if len(text) < 200 else text[:197] + "..."

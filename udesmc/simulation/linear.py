@@ -7,7 +7,7 @@ import numpy as np
 from udesmc import errors
 from udesmc.control.smc import SlidingModeController
 from udesmc.plants.linear import UncertainLinearPlant
-from udesmc.simulation.trajectory import Trajectory
+from udesmc.simulation.trajectory import Trajectory, first_bad_sample
 
 #: |x| above this is taken as divergence
 DIVERGENCE_LIMIT = 1e8
@@ -124,12 +124,9 @@ def _raise_diverged(traj: Trajectory, have_x: bool, decimate: int, k0: int, x: n
     (or the state at the end of the block when x is not recorded)."""
     if have_x:
         j0 = k0 // decimate
-        block = traj.x[:, j0:]
-        bad = ~np.isfinite(block).all(axis=2) | (np.abs(np.nan_to_num(block, nan=np.inf)).max(axis=2) >= DIVERGENCE_LIMIT)
-        if bad.any():
-            j = int(np.nonzero(bad.any(axis=0))[0][0])
-            run = int(np.nonzero(bad[:, j])[0][0])
-            raise errors.SimulationDiverged((j0 + j) * decimate * h, block[run, j], where=f"x of run {run}")
-    bad = ~np.isfinite(x).all(axis=1) | (np.abs(np.nan_to_num(x, nan=np.inf)).max(axis=1) >= DIVERGENCE_LIMIT)
-    run = int(np.argmax(bad))
+        hit = first_bad_sample(traj.x[:, j0:], DIVERGENCE_LIMIT)
+        if hit is not None:
+            run, j = hit
+            raise errors.SimulationDiverged((j0 + j) * decimate * h, traj.x[run, j0 + j], where=f"x of run {run}")
+    run, _ = first_bad_sample(x[:, None, :], DIVERGENCE_LIMIT)
     raise errors.SimulationDiverged(t_end, x[run], where=f"x of run {run}")

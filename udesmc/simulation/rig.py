@@ -18,7 +18,7 @@ from udesmc import errors
 from udesmc.rig import analytic
 from udesmc.rig.parameters import RigParameters
 from udesmc.sensors import Sensors
-from udesmc.simulation.trajectory import Trajectory
+from udesmc.simulation.trajectory import Trajectory, first_bad_sample
 
 #: |state| above this (rad or rad/s) is taken as divergence
 DIVERGENCE_LIMIT = 1e6
@@ -132,14 +132,13 @@ def simulate_rig(plant, controller, sensors: Sensors, disturbance, t_final: floa
 def _raise_diverged(xta, k0, x_now, t_end, h, warnings):
     """Raise with the first recorded sample beyond the limit; MuJoCo warnings
     (e.g. a bad qacc, after which MuJoCo silently resets the state) count as divergence."""
-    block = xta[:, k0:]
-    bad = ~np.isfinite(block).all(axis=2) | (np.abs(np.nan_to_num(block, nan=np.inf)).max(axis=2) >= DIVERGENCE_LIMIT)
     where = "[theta, alpha, theta', alpha']"
-    if bad.any():
-        k = int(np.nonzero(bad.any(axis=0))[0][0])
-        run = int(np.nonzero(bad[:, k])[0][0])
-        raise errors.SimulationDiverged((k0 + k) * h, block[run, k], where=f"{where} of plant {run}")
-    run = int(np.argmax(~np.isfinite(x_now).all(axis=1) | (np.abs(np.nan_to_num(x_now, nan=np.inf)).max(axis=1) >= DIVERGENCE_LIMIT)))
+    hit = first_bad_sample(xta[:, k0:], DIVERGENCE_LIMIT)
+    if hit is not None:
+        run, k = hit
+        raise errors.SimulationDiverged((k0 + k) * h, xta[run, k0 + k], where=f"{where} of plant {run}")
+    hit = first_bad_sample(x_now[:, None, :], DIVERGENCE_LIMIT)
+    run = hit[0] if hit else 0
     extra = f" ({warnings} MuJoCo warnings)" if warnings else ""
     raise errors.SimulationDiverged(t_end, x_now[run], where=f"{where} of plant {run}{extra}")
 

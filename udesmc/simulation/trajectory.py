@@ -78,3 +78,13 @@ class Trajectory:
         return Trajectory(self.t, *(pick(getattr(self, f)) for f in (
             "x", "u", "sigma", "sigma_star", "u_eq", "u_n", "e_hat", "e_true", "disturbance", "branch")),
             extra={k: v[idx] for k, v in self.extra.items()})
+
+
+def first_bad_sample(block: np.ndarray, limit: float):
+    """(run, sample) of the first sample of ``block`` (N, K, n) that is not finite
+    or has a component with |value| >= limit; None if there is none."""
+    bad = ~np.isfinite(block).all(axis=2) | (np.abs(np.nan_to_num(block, nan=np.inf)).max(axis=2) >= limit)
+    if not bad.any():
+        return None
+    k = int(np.nonzero(bad.any(axis=0))[0][0])
+    return int(np.nonzero(bad[:, k])[0][0]), k
