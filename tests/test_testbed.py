@@ -7,7 +7,6 @@ Short runs: 0.5-1 s at controller sample time = physics step = 2e-4 s.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 
@@ -185,7 +184,7 @@ DIVERGING = ["controller.k=1e4", "controller.sample_time=0.01", "plant.voltage_l
 
 
 @pytest.mark.parametrize("engine", ["analytic", "mujoco"])
-def test_diverging_run_raises_simulation_diverged_at_the_first_bad_sample(engine):
+def test_diverging_run_raises_simulation_diverged_at_the_first_bad_sample(engine, tmp_path, monkeypatch):
     """k = 1e4 1/s at h = 10 ms (k h = 100: the discrete reaching law is unstable), no voltage
     limit, 2 s: SimulationDiverged naming the time and the state. The state grows about 100x
     per sample and passes the 1e6 limit at t = 0.06 s (measured on both plants); the reported
@@ -195,6 +194,7 @@ def test_diverging_run_raises_simulation_diverged_at_the_first_bad_sample(engine
     On MuJoCo this is also the regression test for MuJoCo's own instability reset: MuJoCo resets
     the data after a bad qacc/ctrl warning, so a check of the final state alone sees a small
     state and the run "succeeds" with |z| up to 1e10 (observed at HEAD 3abafa2)."""
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes MUJOCO_LOG.TXT into the working directory
     c = cfgmod.apply_overrides(cfgmod.TestbedConfig(), DIVERGING + [f"plant.engine={engine}"])
     with np.errstate(all="ignore"), pytest.raises(SimulationDiverged) as info:
         res = run_scenarios([c])
