@@ -246,3 +246,20 @@ def test_run_summary_json_has_the_full_config_versions_and_metrics(recorded_run)
     assert all(math.isfinite(v) and v > 0 for v in summary["metrics"]["tracking_rms"].values())
     assert sorted(p.name for p in paths) == ["run.rrd", "summary.json"]
     assert f"rerun {out / 'run.rrd'}" in text
+
+
+def test_batch_of_eight_mujoco_rigs_matches_the_analytic_batch():
+    """N = 8 (tau and plant.uncertainty differing per run) switches the MuJoCo plant to
+    mujoco.rollout stepping; with every extra effect off each run still matches its analytic
+    twin within 1e-7 relative (as the single runs above). A failure means the batched stepping
+    mixes up plants, controls or disturbances between runs."""
+    cs = [config("run.t_final=0.3", "plant.voltage_limit=0", f"controller.tau={tau}",
+                 f"plant.uncertainty.spring_stiffness={ks}")
+          for tau in (1e-3, 1e-2) for ks in (1.0, 1.2, 1.4, 1.6)]
+    plant, *_ = build(cs)
+    assert plant.batch == 8 and getattr(plant, "stepping", "rollout") == "rollout"
+    mj, an = run_scenarios(cs).trajectory, run_scenarios(cs, engine="analytic").trajectory
+    for i in range(8):
+        np.testing.assert_allclose(mj.x[i], an.x[i], rtol=0, atol=1e-7 * np.abs(an.x[i]).max(), err_msg=f"run {i}")
+        np.testing.assert_allclose(mj.u[i], an.u[i], rtol=0, atol=1e-7 * np.abs(an.u[i]).max(), err_msg=f"run {i}")
+    assert np.abs(an.x[0] - an.x[3]).max() > 1e-6, "the runs must differ"
