@@ -124,6 +124,15 @@ class ControllerSettings:
     design_model: str = "physical"
 
     def __post_init__(self):
+        from udesmc.control.smc import GATE_VARIABLES, INTEGRATOR_POLICIES, LAWS
+
+        errors.choice("controller.law", self.law, LAWS)
+        for name in ("k", "tau", "rho", "alpha", "sample_time"):
+            errors.positive(f"controller.{name}", getattr(self, name))
+        if self.ude_order not in (1, 2):
+            raise errors.ConfigError(f"controller.ude_order = {self.ude_order!r} is not allowed; allowed: 1, 2")
+        errors.choice("controller.gate_variable", self.gate_variable, GATE_VARIABLES)
+        errors.choice("controller.integrator_policy", self.integrator_policy, INTEGRATOR_POLICIES)
         errors.choice("controller.design_model", self.design_model, ("physical", "printed"))
         errors.positive("controller.eps", self.eps, allow_zero=True)
         if len(self.sliding_poles) != 3:
