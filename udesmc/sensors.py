@@ -102,7 +102,10 @@ class Sensors:
                 self._xf = np.broadcast_to(p0, (self.batch, 2))[..., None] * ss
 
     def measure(self, x_true: np.ndarray) -> np.ndarray:
-        """Measured [theta, alpha, theta', alpha'] (N, 4) from the true state."""
+        """Measured [theta, alpha, theta', alpha'] (N, 4) from the true state.
+
+        The result is an internal buffer, overwritten by the next call: copy it to keep it.
+        """
         c, out = self.config, self._out
         if c.ideal:
             out[:] = x_true
