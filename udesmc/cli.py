@@ -46,11 +46,34 @@ def _validate_model(args) -> int:
     return 0
 
 
+def _chatter(args) -> int:
+    for path in _call("udesmc.chatter.study:run_chatter", out=args.out, quick=args.quick):
+        print(path)
+    return 0
+
+
 def _run(args) -> int:
     _, text = _call("udesmc.testbed.run:run", config_file=args.config, assignments=args.set or [],
                     out=args.out, spawn=args.spawn)
     print(text)
     return 0
+
+
+def _montecarlo(args) -> int:
+    for path in _call("udesmc.scale.montecarlo:montecarlo", n=args.n, seed=args.seed,
+                      controllers=args.controller or ("proposed", "sat"), out=args.out, config_file=args.config,
+                      assignments=args.set or [], sampling=args.sampling, batch_size=args.batch_size,
+                      keep_trajectories=args.keep_trajectories, tracking_rms_max_rad=args.spec_rms,
+                      saturation_fraction_max=args.spec_saturation):
+        print(path)
+    return 0
+
+
+def _sweep(args) -> int:
+    path, counts = _call("udesmc.scale.sweep:sweep", file=args.file, executor=args.executor,
+                         scheduler=args.scheduler, workers=args.workers, out=args.out)
+    print(f"{path}: " + ", ".join(f"{k} {v}" for k, v in counts.items()))
+    return 0 if counts["failed"] == 0 else 1
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -64,6 +87,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--spawn", action="store_true", help="also open the Rerun viewer")
     run.set_defaults(handler=_run)
 
+    cha = sub.add_parser("chatter", help="chatter per unmodelled effect: measured, predicted (DF, LPRS), feasibility map")
+    cha.add_argument("--out", default="results", help="output folder (default: results)")
+    cha.add_argument("--quick", action="store_true", help="shorter runs, fewer effects, for CI")
+    cha.set_defaults(handler=_chatter)
+
     rep = sub.add_parser("reproduce", help="reproduce one artifact of the paper")
     rep.add_argument("artifact", choices=sorted(REPRODUCIBLE))
     rep.add_argument("--out", default="results", help="output folder (default: results)")
@@ -73,6 +101,30 @@ def build_parser() -> argparse.ArgumentParser:
     val = sub.add_parser("validate-model", help="check the MuJoCo rig against the paper's linear model")
     val.add_argument("--out", default="results", help="output folder (default: results)")
     val.set_defaults(handler=_validate_model)
+
+    mc = sub.add_parser("montecarlo", help="controllers over plants sampled from the 40 %% uncertainty set")
+    mc.add_argument("--n", type=int, default=64, help="number of plants (default 64)")
+    mc.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
+    mc.add_argument("--controller", action="append", metavar="NAME",
+                    help="law to run (repeatable; default: proposed and sat)")
+    mc.add_argument("--out", default="results/montecarlo", help="output folder (default: results/montecarlo)")
+    mc.add_argument("--config", metavar="FILE.toml", help="base scenario (default: the Sec. 6 defaults)")
+    mc.add_argument("--set", action="append", metavar="KEY=VALUE", help="override one key of the base scenario")
+    mc.add_argument("--sampling", default="lhs", help="lhs (Latin hypercube, default) or random")
+    mc.add_argument("--batch-size", type=int, default=64, help="plants per lockstep batch (default 64)")
+    mc.add_argument("--keep-trajectories", action="store_true", help="also write decimated traces (traces.npz)")
+    mc.add_argument("--spec-rms", type=float, default=0.025, help="specification: RMS(y - y_m) limit, rad")
+    mc.add_argument("--spec-saturation", type=float, default=0.05,
+                    help="specification: largest fraction of samples in saturation")
+    mc.set_defaults(handler=_montecarlo)
+
+    sw = sub.add_parser("sweep", help="grid or random sweep over config fields (format: udesmc.scale.sweep)")
+    sw.add_argument("file", metavar="FILE.toml")
+    sw.add_argument("--executor", default="local", help="local (process pool, default) or dask")
+    sw.add_argument("--scheduler", metavar="ADDRESS", help="dask scheduler address (default: a new LocalCluster)")
+    sw.add_argument("--workers", type=int, help="worker processes (default: CPU count; dask LocalCluster: 1)")
+    sw.add_argument("--out", help="output folder (default: results/sweep-<file stem>)")
+    sw.set_defaults(handler=_sweep)
     return parser
 
 

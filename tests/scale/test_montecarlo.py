@@ -1,0 +1,90 @@
+"""``udesmc montecarlo`` ([scale] item 2): sampling, batching, report, errors.
+
+A failure means the uncertainty set is not sampled as documented, batches
+mix up plants, or the report misstates the distribution or the specification.
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from udesmc import errors
+from udesmc.cli import main
+from udesmc.scale import montecarlo as mc
+from udesmc.testbed.config import TestbedConfig, apply_overrides
+from udesmc.testbed.scenario import run_scenarios
+
+SHORT = ["run.t_final=0.2"]
+
+
+def test_latin_hypercube_is_stratified_and_seeded():
+    n = 16
+    f = mc.sample_factors(n, seed=5)
+    assert f.shape == (n, len(mc.FACTORS))
+    assert np.all((f >= 1 - mc.UNCERTAINTY) & (f <= 1 + mc.UNCERTAINTY))
+    # one sample in each of the n equal strata of [0.6, 1.4], per factor
+    strata = np.floor((f - (1 - mc.UNCERTAINTY)) / (2 * mc.UNCERTAINTY) * n).astype(int)
+    for j in range(f.shape[1]):
+        assert sorted(strata[:, j]) == list(range(n))
+    np.testing.assert_array_equal(f, mc.sample_factors(n, seed=5))
+    assert not np.array_equal(f, mc.sample_factors(n, seed=6))
+
+
+def test_batch_size_memory_cap():
+    assert mc.batch_size_for(apply_overrides(TestbedConfig(), SHORT)) == mc.BATCH_SIZE
+    long = TestbedConfig()  # 10 s at 0.1 ms: 100001 samples
+    expected = mc.MEMORY_BUDGET_BYTES // (mc.BYTES_PER_PLANT_SAMPLE * 100001)
+    assert mc.batch_size_for(long) == expected < mc.BATCH_SIZE
+
+
+def test_end_to_end_small(tmp_path):
+    out = tmp_path / "mc"
+    assert main(["montecarlo", "--n", "4", "--seed", "2", "--controller", "proposed", "--controller", "sat",
+                 "--batch-size", "3", "--out", str(out), *sum((["--set", s] for s in SHORT), [])]) == 0
+    res = json.loads((out / "montecarlo.json").read_text())
+    assert res["n"] == 4 and res["batch_size"] == 3 and set(res["controllers"]) == {"proposed", "sat"}
+    assert res["specification"] == {"tracking_rms_max_rad": 0.025, "saturation_fraction_max": 0.05}
+    for law, c in res["controllers"].items():
+        assert len(c["runs"]) == 4
+        rms = [r["metrics"]["tracking_rms"]["x1"] for r in c["runs"]]
+        assert c["summary"]["tracking_rms_x1"]["max"] == pytest.approx(max(rms), rel=1e-12)
+        assert c["worst_plant"]["index"] == int(np.argmax(rms))
+        met = [r <= 0.025 and run["metrics"]["saturation_fraction"] <= 0.05 for r, run in zip(rms, c["runs"])]
+        assert c["fraction_meeting_spec"] == pytest.approx(np.mean(met))
+    # batch of 3 + batch of 1 equal a single run of the worst plant (no mixing across the batch axis)
+    c = res["controllers"]["sat"]
+    worst = c["worst_plant"]
+    cfg = apply_overrides(TestbedConfig(), [*SHORT, 'controller.law="sat"'])
+    cfg = mc._plant_config(cfg, "sat", [worst["factors"][k] for k in mc.FACTORS], mc.FACTORS)
+    single = run_scenarios([cfg]).metrics[0]
+    assert single["tracking_rms"]["x1"] == pytest.approx(worst["metrics"]["tracking_rms"]["x1"], rel=1e-10)
+    for name in ("montecarlo.md", *(f"hist_{k}.png" for k in mc.HISTOGRAMS)):
+        assert (out / name).stat().st_size > 0
+    assert not (out / "traces.npz").exists()  # metrics only unless asked
+
+
+def test_diverging_plant_is_isolated(monkeypatch):
+    real = mc.run_scenarios
+
+    def fake(configs):
+        if any(c.plant.uncertainty["link_inertia"] > 1.2 for c in configs):
+            raise errors.SimulationDiverged(0.1, np.zeros(4))
+        return real(configs)
+
+    monkeypatch.setattr(mc, "run_scenarios", fake)
+    res = mc.run_montecarlo(4, seed=1, controllers=("sat",), base=apply_overrides(TestbedConfig(), SHORT))
+    c = res["controllers"]["sat"]
+    bad = [p["link_inertia"] > 1.2 for p in res["plants"]]
+    assert c["diverged"] == sum(bad) >= 1
+    assert [r["metrics"] is None for r in c["runs"]] == bad
+    assert c["fraction_meeting_spec"] <= 1 - np.mean(bad)
+    assert res["plants"][c["worst_plant"]["index"]]["link_inertia"] > 1.2
+
+
+@pytest.mark.parametrize("args", [["--n", "0"], ["--controller", "pid"], ["--sampling", "sobol"],
+                                  ["--spec-rms", "-1"], ["--batch-size", "0"]])
+def test_bad_input_exit_2(args, tmp_path, capsys):
+    assert main(["montecarlo", *args, "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("udesmc: error:")

@@ -1,0 +1,146 @@
+"""``udesmc sweep`` ([scale] item 3): executors, results as they arrive, retry, resume.
+
+A failure means finished work is repeated on resume, a failed task is not
+retried (or retried without bound), or the Dask executor path is broken.
+"""
+
+import json
+import threading
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+
+import pytest
+
+from udesmc.cli import main
+from udesmc.scale import sweep as sw
+
+SWEEP = """
+[sweep]
+set = ["run.t_final=0.1"]
+mode = "grid"
+[fields]
+"controller.law" = ["proposed", "sat"]
+"controller.tau" = [0.01, 0.001]
+"""
+
+
+@pytest.fixture
+def sweep_file(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text(SWEEP)
+    return path
+
+
+def _lines(out):
+    return [json.loads(line) for line in (out / sw.RESULTS).read_text().splitlines()]
+
+
+def test_grid_and_random_points(tmp_path):
+    base, points, retries = sw.load_sweep(_write(tmp_path, SWEEP))
+    assert len(points) == 4 and retries == sw.RETRIES and base.run.t_final == 0.1
+    rnd = _write(tmp_path, """
+[sweep]
+mode = "random"
+samples = 5
+seed = 3
+[fields]
+"controller.k" = { low = 2.0, high = 8.0 }
+"plant.uncertainty.link_inertia" = [0.8, 1.2]
+""")
+    _, pts, _ = sw.load_sweep(rnd)
+    assert len(pts) == 5 and all(2.0 <= p["controller.k"] <= 8.0 for p in pts)
+    assert {p["plant.uncertainty.link_inertia"] for p in pts} <= {0.8, 1.2}
+    assert pts == sw.load_sweep(rnd)[1]  # seeded
+
+
+def _write(tmp_path, text, name="x.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_local_end_to_end_and_resume(sweep_file, tmp_path):
+    base, points, _ = sw.load_sweep(sweep_file)
+    out = tmp_path / "out"
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        first = sw.run_sweep(base, points, out, pool, max_tasks=3)  # interrupted after 3 tasks
+    assert first["submitted"] == 3 and first["ok"] == 3
+    with (out / sw.RESULTS).open("a") as fh:
+        fh.write('{"id": "cut by a kill')  # a half-written line from the interruption
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        second = sw.run_sweep(base, points, out, pool)
+    assert second["skipped"] == 3 and second["submitted"] == 1 and second["ok"] == 1
+    lines = (out / sw.RESULTS).read_text().splitlines()
+    assert lines[3] == '{"id": "cut by a kill'  # the cut line stays alone on its line
+    recs = [json.loads(x) for i, x in enumerate(lines) if i != 3]
+    assert sorted(r["id"] for r in recs) == sorted(sw.point_id(p) for p in points)  # each point exactly once
+    assert all(r["status"] == "ok" and r["metrics"]["tracking_rms"]["x1"] > 0 for r in recs)
+
+
+class Flaky:
+    """Fails the first ``fail`` attempts of every point (thread-safe counter)."""
+
+    def __init__(self, fail):
+        self.fail, self.calls, self.lock = fail, {}, threading.Lock()
+
+    def __call__(self, base, point):
+        key = sw.point_id(point)
+        with self.lock:
+            self.calls[key] = self.calls.get(key, 0) + 1
+            n = self.calls[key]
+        if n <= self.fail:
+            raise ConnectionError(f"worker lost (attempt {n})")
+        return {"status": "ok", "metrics": {"value": point["controller.tau"]}, "seconds": 0.0}
+
+
+def test_retry_bounded_then_resume_retries_failed(sweep_file, tmp_path):
+    base, points, _ = sw.load_sweep(sweep_file)
+    out = tmp_path / "out"
+    with ThreadPoolExecutor(2) as pool:
+        counts = sw.run_sweep(base, points, out, pool, retries=2, task=Flaky(fail=2))
+    assert counts["ok"] == 4 and all(r["attempts"] == 3 for r in _lines(out))
+    out2 = tmp_path / "out2"
+    flaky = Flaky(fail=5)
+    with ThreadPoolExecutor(2) as pool:
+        counts = sw.run_sweep(base, points, out2, pool, retries=1, task=flaky)
+    assert counts["failed"] == 4 and all(n == 2 for n in flaky.calls.values())  # bounded: 1 + 1 retry
+    assert all(r["status"] == "failed" and "worker lost" in r["error"] for r in _lines(out2))
+    with ThreadPoolExecutor(2) as pool:  # failed points are tried again on resume; ok ones are not
+        counts = sw.run_sweep(base, points, out2, pool, retries=0, task=Flaky(fail=0))
+    assert counts["ok"] == 4 and counts["skipped"] == 0
+    with ThreadPoolExecutor(2) as pool:
+        counts = sw.run_sweep(base, points, out2, pool, task=Flaky(fail=0))
+    assert counts["submitted"] == 0 and counts["skipped"] == 4
+
+
+def test_dask_local_cluster(sweep_file, tmp_path):
+    distributed = pytest.importorskip("distributed", reason="dask[distributed] not installed (pip install 'udesmc[dask]')")
+    base, points, _ = sw.load_sweep(sweep_file)
+    # one worker process on loopback: tasks and results cross a real TCP connection and pickling
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=True, host="127.0.0.1",
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        counts = sw.run_sweep(base, points[:2], tmp_path / "out", client.get_executor())
+    assert counts["ok"] == 2
+    assert {r["point"]["controller.tau"] for r in _lines(tmp_path / "out")} == {0.01, 0.001}
+
+
+@pytest.mark.parametrize("text, needle", [
+    ('[fields]\n"controller.bogus" = [1]\n', "controller.bogus"),
+    ('[fields]\n"controller.tau" = []\n', "fields.controller.tau"),
+    ('[sweep]\nmode = "latin"\n[fields]\n"controller.tau" = [0.01]\n', "sweep.mode"),
+    ('[fields]\n"controller.tau" = [-1.0]\n', "tau"),
+    ('[fields]\n"controller.k" = { low = 1.0, high = 2.0 }\n', "fields.controller.k"),
+    ("not toml [", "not valid TOML"),
+])
+def test_bad_sweep_file_exit_2(tmp_path, capsys, text, needle):
+    path = _write(tmp_path, text)
+    assert main(["sweep", str(path), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and needle in err
+    assert not (tmp_path / "o").exists()  # checked before any work
+
+
+def test_cli_errors_exit_2(sweep_file, tmp_path, capsys):
+    assert main(["sweep", str(tmp_path / "missing.toml")]) == 2
+    assert main(["sweep", str(sweep_file), "--executor", "ray", "--out", str(tmp_path / "o")]) == 2
+    assert main(["sweep", str(sweep_file), "--workers", "0", "--out", str(tmp_path / "o")]) == 2
+    assert capsys.readouterr().err.count("\n") == 3

@@ -1,0 +1,318 @@
+"""Monte Carlo robustness over the uncertainty set (``udesmc montecarlo``).
+
+Plants are sampled from the 40 % uncertainty set of Sec. 6: each factor in
+``FACTORS`` (a scale on the true plant's parameter against the nominal
+design model) is drawn independently and uniformly in [1 - 0.4, 1 + 0.4], by
+a seeded Latin hypercube (``scipy.stats.qmc.LatinHypercube``, default) or
+plain uniform sampling. Every chosen controller runs on the same plants
+(common random numbers), so differences between controllers are not
+sampling noise.
+
+Runs are made in batches of at most ``batch_size`` plants (one lockstep
+MuJoCo batch, :class:`udesmc.plants.rig.MujocoRig`), further capped so that
+one batch's trajectories stay under ``MEMORY_BUDGET_BYTES``; only the
+metrics of a batch are kept, unless ``keep_trajectories`` asks for decimated
+traces. A batch that diverges is split until the diverging plant is alone;
+it is recorded as diverged (it fails the specification).
+
+Writes ``montecarlo.json`` (specification, sampling, per-controller
+distribution summaries, the worst plant, the fraction meeting the
+specification, and every plant's factors and metrics), ``montecarlo.md`` and
+histogram PNGs ``hist_<metric>.png``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.stats import qmc
+
+from udesmc import errors
+from udesmc.reproduce.output import ReportWriter, figure, fmt, md_table
+from udesmc.testbed import config as cfgmod
+from udesmc.testbed.scenario import run_scenarios
+
+#: the parameters scaled by the uncertainty set (PlantConfig.uncertainty keys; Sec. 6's four)
+FACTORS = ("spring_stiffness", "link_inertia", "torque_constant", "back_emf_constant")
+#: the uncertainty set: every factor in [1 - UNCERTAINTY, 1 + UNCERTAINTY] (Sec. 6: 40 %)
+UNCERTAINTY = 0.4
+SAMPLINGS = ("lhs", "random")
+CONTROLLERS = ("proposed", "sat", "sign", "ude1", "ude2")
+DEFAULT_CONTROLLERS = ("proposed", "sat")
+#: plants per lockstep batch (rollout threads are busy from ~8 up; see docs/assumptions.md)
+BATCH_SIZE = 64
+#: cap on one batch's trajectory memory; the batch shrinks for long runs
+MEMORY_BUDGET_BYTES = 1 << 30
+#: trajectory + metric temporaries per plant and sample (22 float64 signals, 2 bool, headroom)
+BYTES_PER_PLANT_SAMPLE = 256
+#: keep every TRACE_STRIDE-th sample of the traces when trajectories are kept
+TRACE_STRIDE = 10
+
+#: metric name -> (path in the run_metrics dict, label with unit) for the report
+METRICS = {
+    "tracking_rms_x1": (("tracking_rms", "x1"), "RMS(y - y_m), rad"),
+    "max_abs_voltage": (("max_abs_voltage",), "max |V| applied, V"),
+    "max_abs_control": (("max_abs_control",), "max |u| commanded, V"),
+    "saturation_fraction": (("saturation_fraction",), "fraction of samples in saturation"),
+    "chatter_tv_rate": (("chatter", "tv_rate"), "total variation rate of V, V/s"),
+    "chatter_hf_ratio": (("chatter", "hf_ratio"), "high-frequency energy ratio of V"),
+    "chatter_f_ch_hz": (("chatter", "f_ch_hz"), "dominant frequency of V, Hz"),
+    "chatter_amplitude": (("chatter", "amplitude"), "chatter amplitude of sigma"),
+}
+HISTOGRAMS = ("tracking_rms_x1", "max_abs_voltage", "chatter_tv_rate", "chatter_hf_ratio")
+
+
+@dataclass(frozen=True)
+class Specification:
+    """What a plant must achieve to count as meeting the specification.
+
+    tracking_rms_max_rad : RMS(y - y_m) over the whole run, rad (default
+        0.025 rad = 5 % of the default 0.5 rad reference step, the "follows"
+        level of the Sec. 6 claims).
+    saturation_fraction_max : largest fraction of samples with the command
+        beyond the amplifier limit (default 0.05).
+    A diverged run fails.
+    """
+
+    tracking_rms_max_rad: float = 0.025
+    saturation_fraction_max: float = 0.05
+
+    def __post_init__(self):
+        errors.positive("tracking_rms_max_rad", self.tracking_rms_max_rad)
+        errors.positive("saturation_fraction_max", self.saturation_fraction_max, allow_zero=True)
+
+    def met(self, metrics: dict | None) -> bool:
+        if metrics is None:
+            return False
+        return (metrics["tracking_rms"]["x1"] <= self.tracking_rms_max_rad
+                and metrics["saturation_fraction"] <= self.saturation_fraction_max)
+
+
+def sample_factors(n: int, seed: int, sampling: str = "lhs", factors=FACTORS,
+                   uncertainty: float = UNCERTAINTY) -> np.ndarray:
+    """(n, len(factors)) scale factors, uniform in [1 - u, 1 + u] per factor, seeded."""
+    if not isinstance(n, (int, np.integer)) or n < 1:
+        raise errors.ConfigError(f"--n = {n!r} is not allowed; allowed: an integer >= 1")
+    errors.choice("sampling", sampling, SAMPLINGS)
+    if not 0 < uncertainty < 1:
+        raise errors.ConfigError(f"uncertainty = {uncertainty!r} is not allowed; allowed: 0 < u < 1")
+    d = len(factors)
+    if sampling == "lhs":
+        unit = qmc.LatinHypercube(d=d, seed=np.random.default_rng(seed)).random(n)
+    else:
+        unit = np.random.default_rng(seed).random((n, d))
+    return qmc.scale(unit, [1 - uncertainty] * d, [1 + uncertainty] * d)
+
+
+def batch_size_for(config: cfgmod.TestbedConfig, requested: int = BATCH_SIZE) -> int:
+    """Plants per batch: ``requested``, capped by ``MEMORY_BUDGET_BYTES`` for this run length."""
+    if not isinstance(requested, (int, np.integer)) or requested < 1:
+        raise errors.ConfigError(f"batch_size = {requested!r} is not allowed; allowed: an integer >= 1")
+    samples = int(round(config.run.t_final / config.controller.sample_time)) + 1
+    cap = max(1, MEMORY_BUDGET_BYTES // (BYTES_PER_PLANT_SAMPLE * samples))
+    return int(min(requested, cap))
+
+
+def _plant_config(base: cfgmod.TestbedConfig, law: str, factors: np.ndarray, names) -> cfgmod.TestbedConfig:
+    unc = dict(base.plant.uncertainty)
+    unc.update({k: float(v) for k, v in zip(names, factors)})
+    return dataclasses.replace(base, plant=dataclasses.replace(base.plant, uncertainty=unc),
+                               controller=dataclasses.replace(base.controller, law=law))
+
+
+def _run_batch(configs, keep: bool):
+    """Metrics (None where diverged) and decimated traces of one batch; a
+    diverging batch is split until the diverging plant is alone."""
+    try:
+        res = run_scenarios(configs)
+    except errors.SimulationDiverged:
+        if len(configs) == 1:
+            return [None], [None]
+        half = len(configs) // 2
+        m1, t1 = _run_batch(configs[:half], keep)
+        m2, t2 = _run_batch(configs[half:], keep)
+        return m1 + m2, t1 + t2
+    traces = [None] * len(configs)
+    if keep:
+        tr = res.trajectory
+        traces = [{"t": tr.t[::TRACE_STRIDE], "y": tr.x[i, ::TRACE_STRIDE, 0],
+                   "y_m": tr.extra["z_m"][i, ::TRACE_STRIDE, 0], "voltage": tr.extra["voltage"][i, ::TRACE_STRIDE],
+                   "sigma": tr.sigma[i, ::TRACE_STRIDE]} for i in range(len(configs))]
+    return res.metrics, traces
+
+
+def _metric(m: dict | None, key: str) -> float:
+    if m is None:
+        return math.nan
+    v = m
+    for part in METRICS[key][0]:
+        v = v[part]
+    return float(v)
+
+
+def _summary(values: np.ndarray) -> dict:
+    v = values[np.isfinite(values)]
+    if v.size == 0:
+        return {k: None for k in ("min", "p05", "median", "mean", "p95", "max")}
+    return {"min": v.min(), "p05": np.percentile(v, 5), "median": np.median(v), "mean": v.mean(),
+            "p95": np.percentile(v, 95), "max": v.max()}
+
+
+def run_montecarlo(n: int = 64, seed: int = 0, controllers=DEFAULT_CONTROLLERS, base: cfgmod.TestbedConfig | None = None,
+                   sampling: str = "lhs", spec: Specification | None = None, batch_size: int = BATCH_SIZE,
+                   keep_trajectories: bool = False, progress=None) -> dict:
+    """Sample ``n`` plants and run each controller on all of them; returns the results dict.
+
+    With ``keep_trajectories`` the dict also holds ``"traces"``: controller ->
+    list of decimated traces (t, y, y_m, voltage, sigma) per plant.
+    """
+    base = base or cfgmod.TestbedConfig()
+    spec = spec or Specification()
+    controllers = tuple(controllers)
+    if not controllers:
+        raise errors.ConfigError("--controller: none given; allowed: " + ", ".join(CONTROLLERS))
+    for c in controllers:
+        errors.choice("--controller", c, CONTROLLERS)
+    if len(set(controllers)) != len(controllers):
+        raise errors.ConfigError(f"--controller = {list(controllers)!r} repeats a name; allowed: distinct names")
+    factors = sample_factors(n, seed, sampling)
+    size = batch_size_for(base, batch_size)
+    t0 = time.perf_counter()
+    runs, traces = {}, {}
+    done, total = 0, n * len(controllers)
+    for law in controllers:
+        runs[law], traces[law] = [], []
+        for start in range(0, n, size):
+            cfgs = [_plant_config(base, law, f, FACTORS) for f in factors[start:start + size]]
+            m, tr = _run_batch(cfgs, keep_trajectories)
+            runs[law] += m
+            traces[law] += tr
+            done += len(cfgs)
+            if progress is not None:
+                progress(done / total)
+    out = {
+        "n": n, "seed": seed, "sampling": sampling,
+        "uncertainty_set": {"factors": list(FACTORS), "low": 1 - UNCERTAINTY, "high": 1 + UNCERTAINTY,
+                            "distribution": "independent uniform per factor"},
+        "specification": dataclasses.asdict(spec),
+        "batch_size": size, "base_config": base.to_dict(),
+        "plants": [dict(zip(FACTORS, map(float, f))) for f in factors],
+        "controllers": {}, "elapsed_s": time.perf_counter() - t0,
+    }
+    for law in controllers:
+        ms = runs[law]
+        values = {k: np.array([_metric(m, k) for m in ms]) for k in METRICS}
+        met = np.array([spec.met(m) for m in ms])
+        rms = values["tracking_rms_x1"]
+        worst = int(np.argmax(np.where(np.isfinite(rms), rms, np.inf)))
+        out["controllers"][law] = {
+            "fraction_meeting_spec": float(met.mean()),
+            "diverged": int(sum(m is None for m in ms)),
+            "summary": {k: _summary(v) for k, v in values.items()},
+            "worst_plant": {"index": worst, "factors": out["plants"][worst], "metrics": ms[worst],
+                            "meets_spec": bool(met[worst])},
+            "runs": [{"meets_spec": bool(ok), "metrics": m} for ok, m in zip(met, ms)],
+        }
+    if keep_trajectories:
+        out["traces"] = traces
+    return out
+
+
+def _markdown(res: dict, figures: list[str]) -> str:
+    spec = res["specification"]
+    lines = [
+        "# Monte Carlo over the uncertainty set",
+        "",
+        f"{res['n']} plants, {res['sampling']} sampling, seed {res['seed']}: each of "
+        f"{', '.join(res['uncertainty_set']['factors'])} scaled independently and uniformly in "
+        f"[{res['uncertainty_set']['low']:g}, {res['uncertainty_set']['high']:g}]. "
+        f"Batches of {res['batch_size']} plants; {res['elapsed_s']:.1f} s.",
+        "",
+        f"Specification: RMS(y - y_m) <= {spec['tracking_rms_max_rad']:g} rad and at most "
+        f"{100 * spec['saturation_fraction_max']:g} % of the samples in voltage saturation; a diverged run fails.",
+        "",
+        md_table(["controller", "meets spec", "diverged", "RMS(y-y_m) median", "p95", "max",
+                  "max abs V median", "TV rate median", "HF ratio median"],
+                 [[law, f"{100 * c['fraction_meeting_spec']:.1f} %", c["diverged"],
+                   c["summary"]["tracking_rms_x1"]["median"], c["summary"]["tracking_rms_x1"]["p95"],
+                   c["summary"]["tracking_rms_x1"]["max"], c["summary"]["max_abs_voltage"]["median"],
+                   c["summary"]["chatter_tv_rate"]["median"], c["summary"]["chatter_hf_ratio"]["median"]]
+                  for law, c in res["controllers"].items()]),
+        "",
+        "## Worst plant (largest RMS(y - y_m)) per controller",
+        "",
+        md_table(["controller", "plant", *res["uncertainty_set"]["factors"], "RMS(y-y_m)", "meets spec"],
+                 [[law, str(c["worst_plant"]["index"]), *c["worst_plant"]["factors"].values(),
+                   "diverged" if c["worst_plant"]["metrics"] is None
+                   else c["worst_plant"]["metrics"]["tracking_rms"]["x1"],
+                   "yes" if c["worst_plant"]["meets_spec"] else "no"] for law, c in res["controllers"].items()]),
+        "",
+        "## Distributions",
+        "",
+    ]
+    for key, (_, label) in METRICS.items():
+        rows = [[law, *(c["summary"][key][q] for q in ("min", "p05", "median", "p95", "max"))]
+                for law, c in res["controllers"].items()]
+        lines += [f"**{label}**", "", md_table(["controller", "min", "p5", "median", "p95", "max"], rows), ""]
+    lines += [f"![{f}]({f})" for f in figures]
+    return "\n".join(lines) + "\n"
+
+
+def write_report(res: dict, out) -> list[Path]:
+    """montecarlo.json, montecarlo.md and the histograms (and traces.npz if kept)."""
+    writer = ReportWriter(out)
+    figs = []
+    for key in HISTOGRAMS:
+        fig, ax = figure(1, 1, figsize=(6, 3.5))
+        for law, c in res["controllers"].items():
+            v = np.array([_metric(r["metrics"], key) for r in c["runs"]])
+            v = v[np.isfinite(v)]
+            if v.size:
+                spread = np.ptp(v) > 1e-9 * max(1.0, np.max(np.abs(v)))
+                ax.hist(v, bins=min(30, max(5, v.size // 4)) if spread else 1, alpha=0.5, label=law)
+        if key == "tracking_rms_x1":
+            ax.axvline(res["specification"]["tracking_rms_max_rad"], color="k", ls="--", lw=1, label="specification")
+        ax.set_xlabel(METRICS[key][1])
+        ax.set_ylabel("plants")
+        ax.legend()
+        name = f"hist_{key}.png"
+        writer.figure(name, fig)
+        figs.append(name)
+    body = {k: v for k, v in res.items() if k != "traces"}
+    writer.json("montecarlo.json", body)
+    writer.text("montecarlo.md", _markdown(body, figs))
+    written = writer.commit()
+    if "traces" in res:
+        import io
+
+        from udesmc.reproduce.output import _atomic_bytes
+
+        arrays = {}
+        for law, trs in res["traces"].items():
+            for i, tr in enumerate(trs):
+                for sig, arr in (tr or {}).items():
+                    arrays[f"{law}/{i}/{sig}"] = arr
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **arrays)
+        path = Path(out) / "traces.npz"
+        _atomic_bytes(path, buf.getvalue())
+        written.append(path)
+    return written
+
+
+def montecarlo(n: int = 64, seed: int = 0, controllers=DEFAULT_CONTROLLERS, out="results/montecarlo",
+               config_file=None, assignments=(), sampling: str = "lhs", batch_size: int = BATCH_SIZE,
+               keep_trajectories: bool = False, tracking_rms_max_rad: float = 0.025,
+               saturation_fraction_max: float = 0.05) -> list[Path]:
+    """Entry point of ``udesmc montecarlo``; returns the paths written."""
+    base = cfgmod.load_toml(config_file) if config_file else cfgmod.TestbedConfig()
+    base = cfgmod.apply_overrides(base, list(assignments))
+    spec = Specification(tracking_rms_max_rad, saturation_fraction_max)
+    errors.out_folder(out)
+    res = run_montecarlo(n, seed, controllers, base, sampling, spec, batch_size, keep_trajectories)
+    return write_report(res, out)

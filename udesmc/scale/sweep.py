@@ -1,0 +1,268 @@
+"""Grid and random sweeps over config fields through a ``concurrent.futures.Executor``.
+
+``udesmc sweep FILE.toml [--executor local|dask] [--scheduler ADDRESS] [--workers N] [--out DIR]``
+
+Sweep file format (TOML)::
+
+    [sweep]
+    base = "base.toml"        # optional: a testbed config (path relative to this file); default: the defaults
+    set = ["run.t_final=5"]   # optional: overrides of the base, as in `udesmc run --set`
+    mode = "grid"             # "grid": the Cartesian product of the values below
+                              # "random": `samples` points, each field drawn independently
+    samples = 16              # random only: number of points
+    seed = 0                  # random only: seed of numpy.random.default_rng
+    retries = 2               # optional: re-submissions of a failed task (default RETRIES)
+
+    [fields]                  # config keys as in --set: section.key or plant.uncertainty.NAME
+    "controller.law" = ["proposed", "sat"]           # grid: these values; random: one of them
+    "controller.tau" = [0.01, 0.001]
+    "plant.uncertainty.link_inertia" = { low = 0.6, high = 1.4 }   # random only: uniform
+
+Every point is checked (it must build a valid config) before any work starts;
+a bad file is a :class:`~udesmc.errors.ConfigError` (one line, exit 2).
+
+Each point is one task: a single run of the testbed scenario
+(:func:`udesmc.testbed.scenario.run_scenarios`) reduced to its metrics.
+Results are appended to ``DIR/results.jsonl`` as they arrive, one JSON object
+per line: ``id`` (a hash of the point), ``point``, ``status`` (``"ok"``,
+``"diverged"`` or ``"failed"``), ``attempts``, ``metrics`` or ``error``,
+``seconds``. A task that raises is re-submitted up to ``retries`` times; a
+diverging run is a result, not a failure. Rerunning the same sweep into the
+same DIR skips every point already recorded as ok or diverged (it resumes an
+interrupted sweep) and tries the failed ones again.
+
+Executors: ``local`` (default) is a :class:`concurrent.futures.ProcessPoolExecutor`
+with ``--workers`` processes; ``dask`` is ``distributed.Client.get_executor()``
+on the scheduler at ``--scheduler`` or, without one, on a new
+``LocalCluster`` of ``--workers`` single-threaded worker processes (needs the
+optional extra ``udesmc[dask]``).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import contextlib
+import hashlib
+import itertools
+import json
+import os
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from udesmc import errors
+from udesmc.reproduce.output import jsonable
+from udesmc.testbed import config as cfgmod
+from udesmc.testbed.scenario import run_scenarios
+
+MODES = ("grid", "random")
+EXECUTORS = ("local", "dask")
+#: re-submissions of a failed task (worker crash, lost connection): transient
+#: failures are rare and a deterministic one should not cost more than 3 attempts
+RETRIES = 2
+RESULTS = "results.jsonl"
+FINISHED = ("ok", "diverged")
+
+
+def _key_path(key: str) -> list[str]:
+    parts = key.split(".")
+    if len(parts) == 2 or (len(parts) == 3 and parts[:2] == ["plant", "uncertainty"]):
+        return parts
+    raise errors.ConfigError(f"sweep field {key!r} is not allowed; allowed: section.key or plant.uncertainty.NAME")
+
+
+def apply_point(base: cfgmod.TestbedConfig, point: dict) -> cfgmod.TestbedConfig:
+    """``base`` with the point's values (keys as in ``--set``)."""
+    data: dict = {}
+    for key, value in point.items():
+        parts = _key_path(key)
+        if len(parts) == 3:
+            unc = data.setdefault("plant", {}).setdefault("uncertainty", dict(base.plant.uncertainty))
+            unc[parts[2]] = value
+        else:
+            data.setdefault(parts[0], {})[parts[1]] = value
+    return cfgmod.from_dict(data, base)
+
+
+def point_id(point: dict) -> str:
+    """A stable id of a point (its sorted JSON), 16 hex digits."""
+    return hashlib.sha256(json.dumps(point, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def load_sweep(path) -> tuple[cfgmod.TestbedConfig, list[dict], int]:
+    """(base config, points, retries) of a sweep file; every point checked."""
+    p = Path(path)
+    if not p.is_file():
+        raise errors.ConfigError(f"FILE.toml = {str(path)!r} is not allowed; allowed: an existing TOML file")
+    try:
+        data = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise errors.ConfigError(f"FILE.toml = {str(path)!r} is not valid TOML: {exc}") from None
+    unknown = set(data) - {"sweep", "fields"}
+    if unknown:
+        raise errors.ConfigError(f"sweep table {sorted(unknown)[0]!r} is not allowed; allowed: [sweep], [fields]")
+    sw, fields = data.get("sweep", {}), data.get("fields", {})
+    bad = set(sw) - {"base", "set", "mode", "samples", "seed", "retries"}
+    if bad:
+        raise errors.ConfigError(f"sweep.{sorted(bad)[0]} is not allowed; allowed: base, set, mode, samples, seed, retries")
+    base = cfgmod.load_toml(p.parent / sw["base"]) if "base" in sw else cfgmod.TestbedConfig()
+    base = cfgmod.apply_overrides(base, list(sw.get("set", [])))
+    mode = errors.choice("sweep.mode", sw.get("mode", "grid"), MODES)
+    retries = sw.get("retries", RETRIES)
+    if not isinstance(retries, int) or isinstance(retries, bool) or retries < 0:
+        raise errors.ConfigError(f"sweep.retries = {retries!r} is not allowed; allowed: an integer >= 0")
+    if not fields:
+        raise errors.ConfigError("[fields] is empty; allowed: at least one config key with its values")
+    for key, spec in fields.items():
+        _key_path(key)
+        ok_list = isinstance(spec, list) and len(spec) > 0
+        ok_range = (isinstance(spec, dict) and set(spec) == {"low", "high"} and mode == "random"
+                    and all(isinstance(spec[k], (int, float)) for k in spec) and spec["low"] < spec["high"])
+        if not (ok_list or ok_range):
+            allowed = "a non-empty list" + (" or {low, high} with low < high" if mode == "random" else "")
+            raise errors.ConfigError(f"fields.{key} = {spec!r} is not allowed; allowed: {allowed}")
+    keys = list(fields)
+    if mode == "grid":
+        points = [dict(zip(keys, combo)) for combo in itertools.product(*(fields[k] for k in keys))]
+    else:
+        samples = sw.get("samples")
+        if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
+            raise errors.ConfigError(f"sweep.samples = {samples!r} is not allowed; allowed: an integer >= 1")
+        rng = np.random.default_rng(sw.get("seed", 0))
+        points = []
+        for _ in range(samples):
+            pt = {}
+            for k in keys:
+                spec = fields[k]
+                if isinstance(spec, dict):
+                    pt[k] = float(rng.uniform(spec["low"], spec["high"]))
+                else:
+                    pt[k] = spec[int(rng.integers(len(spec)))]
+            points.append(pt)
+    for pt in points:
+        apply_point(base, pt)  # raises ConfigError on a bad value, before any work
+    return base, points, retries
+
+
+def run_point(base: cfgmod.TestbedConfig, point: dict) -> dict:
+    """One task: the metrics of one run at ``point`` (runs in a worker)."""
+    t0 = time.perf_counter()
+    try:
+        metrics = run_scenarios([apply_point(base, point)]).metrics[0]
+        status = "ok"
+    except errors.SimulationDiverged as exc:
+        metrics, status = {"diverged": str(exc)}, "diverged"
+    return {"status": status, "metrics": jsonable(metrics), "seconds": time.perf_counter() - t0}
+
+
+def read_results(path) -> dict[str, dict]:
+    """id -> last record of ``results.jsonl`` (a truncated last line is ignored)."""
+    out = {}
+    p = Path(path)
+    if not p.exists():
+        return out
+    for line in p.read_text().splitlines():
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            continue  # a line cut by an interruption
+        out[rec["id"]] = rec
+    return out
+
+
+@contextlib.contextmanager
+def make_executor(kind: str = "local", workers: int | None = None, scheduler: str | None = None):
+    """A ``concurrent.futures.Executor`` (context manager) of the given kind."""
+    errors.choice("--executor", kind, EXECUTORS)
+    if workers is not None and (not isinstance(workers, int) or workers < 1):
+        raise errors.ConfigError(f"--workers = {workers!r} is not allowed; allowed: an integer >= 1")
+    if kind == "local":
+        with cf.ProcessPoolExecutor(max_workers=workers or os.cpu_count()) as pool:
+            yield pool
+        return
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise errors.ConfigError("--executor = 'dask' needs the optional extra: pip install 'udesmc[dask]'") from None
+    with contextlib.ExitStack() as stack:
+        if scheduler:
+            client = stack.enter_context(Client(scheduler))
+        else:
+            cluster = stack.enter_context(LocalCluster(n_workers=workers or 1, threads_per_worker=1,
+                                                       processes=True, dashboard_address=None))
+            client = stack.enter_context(Client(cluster))
+        yield client.get_executor()
+
+
+def run_sweep(base: cfgmod.TestbedConfig, points: list[dict], out, executor: cf.Executor,
+              retries: int = RETRIES, task=run_point, max_tasks: int | None = None) -> dict:
+    """Run the points not yet finished in ``out/results.jsonl``; append results as they arrive.
+
+    ``task(base, point) -> {"status", "metrics", "seconds"}`` runs in the
+    executor; an exception there is retried up to ``retries`` times.
+    ``max_tasks`` stops after that many tasks have been submitted (a partial
+    run; rerunning resumes). Returns counts: ``total``, ``skipped``, ``ok``,
+    ``diverged``, ``failed``, ``submitted``.
+    """
+    out = errors.out_folder(out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / RESULTS
+    done = read_results(path)
+    todo, seen = [], set()
+    for pt in points:
+        pid = point_id(pt)
+        if pid in seen:
+            continue
+        seen.add(pid)
+        if done.get(pid, {}).get("status") not in FINISHED:
+            todo.append((pid, pt))
+    counts = {"total": len(seen), "skipped": len(seen) - len(todo), "ok": 0, "diverged": 0, "failed": 0,
+              "submitted": 0}
+    if max_tasks is not None:
+        todo = todo[:max_tasks]
+    with path.open("a+") as fh:
+        fh.seek(0, os.SEEK_END)
+        if fh.tell() > 0:
+            fh.seek(fh.tell() - 1)
+            if fh.read(1) != "\n":
+                fh.write("\n")  # end a line cut by an interruption, so the next record stands alone
+
+        def write(rec):
+            fh.write(json.dumps(rec, allow_nan=False) + "\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+
+        pending = {}
+        for pid, pt in todo:
+            pending[executor.submit(task, base, pt)] = (pid, pt, 1)
+            counts["submitted"] += 1
+        while pending:
+            finished, _ = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
+            for fut in finished:
+                pid, pt, attempt = pending.pop(fut)
+                try:
+                    res = fut.result()
+                except Exception as exc:  # noqa: BLE001 - any task failure is retried, then recorded
+                    if attempt <= retries:
+                        pending[executor.submit(task, base, pt)] = (pid, pt, attempt + 1)
+                        continue
+                    rec = {"id": pid, "point": pt, "status": "failed", "attempts": attempt,
+                           "error": f"{type(exc).__name__}: {exc}"}
+                else:
+                    rec = {"id": pid, "point": pt, "attempts": attempt, **res}
+                counts[rec["status"]] += 1
+                write(rec)
+    return counts
+
+
+def sweep(file, executor: str = "local", scheduler: str | None = None, workers: int | None = None,
+          out=None) -> tuple[Path, dict]:
+    """Entry point of ``udesmc sweep``: (results file, counts)."""
+    base, points, retries = load_sweep(file)
+    out = Path(out) if out else Path("results") / f"sweep-{Path(file).stem}"
+    errors.out_folder(out)
+    with make_executor(executor, workers, scheduler) as pool:
+        counts = run_sweep(base, points, out, pool, retries)
+    return out / RESULTS, counts
