@@ -22,12 +22,13 @@ from udesmc.control.smc import SlidingModeController
 
 @dataclass
 class LaggedRun:
-    """Result of :func:`simulate_lagged`: times (K,), sigma and u_n (N, K)."""
+    """Result of :func:`simulate_lagged`: times (K,), sigma, u_n, u (N, K) and the plant state x (N, K, n)."""
 
     t: np.ndarray
     sigma: np.ndarray
     u_n: np.ndarray
     u: np.ndarray
+    x: np.ndarray
 
     def window(self, t0: float) -> slice:
         return slice(int(np.searchsorted(self.t, t0)), None)
@@ -72,19 +73,21 @@ def simulate_lagged(controller: SlidingModeController, A_true, b_true, lags, del
     buf = np.zeros((L, N))
     idx = np.arange(N)
     sig, un, uu = np.zeros((N, samples)), np.zeros((N, samples)), np.zeros((N, samples))
+    xs = np.zeros((N, samples, n))
     controller.reset()
     for k in range(samples):
         u = controller.step(k * h, X[:, :n])
         sig[:, k] = controller.signals.sigma
         un[:, k] = controller.signals.u_n
         uu[:, k] = u
+        xs[:, k] = X[:, :n]
         buf[k % L] = u
         ud = buf[(k - delays) % L, idx]
         ud = np.where(k >= delays, ud, 0.0)
         X = np.einsum("nij,nj->ni", Phi, X) + ud[:, None] * Gam
         if k % 4096 == 0 and not np.all(np.isfinite(X)):
             raise errors.SimulationDiverged(k * h, X[0], where="x of the lagged loop")
-    return LaggedRun(np.arange(samples) * h, sig, un, uu)
+    return LaggedRun(np.arange(samples) * h, sig, un, uu, xs)
 
 
 def measured_cycle(run: LaggedRun, t0: float) -> dict:

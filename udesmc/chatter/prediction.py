@@ -221,7 +221,7 @@ def lprs_series(W: Response, omega, terms: int = SERIES_TERMS) -> np.ndarray:
     return out if np.ndim(omega) else out[0]
 
 
-def relay_periodic_output(W: Response, omega: float, c: float, points: int = 2048, terms: int = 4001) -> np.ndarray:
+def relay_periodic_output(W: Response, omega: float, c: float, points: int = 1024, terms: int = 1001) -> np.ndarray:
     """sigma(t) over one period of the exact periodic response to u_n = c square(omega t) (odd harmonics)."""
     t = np.arange(points) * (2 * np.pi / omega) / points
     odd = np.arange(1, 2 * terms, 2)
@@ -231,22 +231,32 @@ def relay_periodic_output(W: Response, omega: float, c: float, points: int = 204
 
 
 def lprs_relay(W: Response, c: float, b: float = 0.0, w_min: float = 1e-1, w_max: float = 1e5,
-               terms: int = 20_001) -> LimitCycle:
+               terms: int = 20_001, scan_terms: int = 501, scan_points: int = 400) -> LimitCycle:
     """The relay limit cycle from the LPRS: Im J(Omega) = -pi b/(4 c); amplitude of the exact periodic sigma.
 
-    Im J is summed with ``terms`` harmonics on the scan grid and refined with
-    brentq; the amplitude is (max - min)/2 of :func:`relay_periodic_output`.
+    Im J is scanned on a log grid with ``scan_terms`` harmonics (its terms fall like 1/k^2, so the
+    sign pattern is already right), then each bracket is refined by brentq with ``terms``
+    harmonics; the amplitude is (max - min)/2 of :func:`relay_periodic_output`.
     """
     target = -np.pi * b / (4.0 * c)
+    odd_scan = np.arange(1, 2 * scan_terms, 2)
+    odd = np.arange(1, 2 * terms, 2)
 
-    def imj(w):
-        return np.array([lprs_series(W, x, terms).imag for x in np.atleast_1d(w)]) - target
+    def imj(w, k):
+        return float(np.sum(W(k * w).imag / k)) - target
 
-    w = np.geomspace(w_min, w_max, 300)
-    v = imj(w)
+    w = np.geomspace(w_min, w_max, scan_points)
+    v = np.array([imj(x, odd_scan) for x in w])
     method = "LPRS (Boiko, series)"
     for i in np.nonzero(np.sign(v[:-1]) * np.sign(v[1:]) < 0)[0]:
-        r = optimize.brentq(lambda x: float(imj(x)[0]), w[i], w[i + 1], xtol=1e-10, rtol=1e-10)
+        lo, hi = w[max(i - 1, 0)], w[min(i + 2, len(w) - 1)]
+        flo, fhi = imj(lo, odd), imj(hi, odd)
+        if flo * fhi > 0:
+            lo, hi = w[i], w[i + 1]
+            flo, fhi = imj(lo, odd), imj(hi, odd)
+            if flo * fhi > 0:
+                continue
+        r = optimize.brentq(lambda x: imj(x, odd), lo, hi, xtol=1e-10, rtol=1e-10)
         # a genuine switching point: sigma crosses zero downwards when u switches to +c
         y = relay_periodic_output(W, r, c)
         if y[1] < y[0]:
@@ -259,3 +269,91 @@ def stability_rule(k: float, tau: float, sample_time: float, compute_delay: floa
     errors.positive("tau", tau)
     delta = compute_delay + 0.5 * sample_time
     return k + 1.0 / tau <= np.pi / (4.0 * delta)
+
+
+# ------------------------------------------------------- the sampled (ZOH) loop, exact
+def zoh_discretize(A, b, h: float):
+    """(Phi, Gamma) of x' = A x + b u under a zero-order hold of period h (scipy.linalg.expm)."""
+    A, b = np.asarray(A, float), np.asarray(b, float)
+    n = A.shape[0]
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n], M[:n, n] = A * h, b * h
+    E = linalg.expm(M)
+    return E[:n, :n], E[:n, n]
+
+
+def sampled_loop_response(A_true, b_true, s, A_nominal, b_nominal, k: float, h: float,
+                          delay_samples: int = 0) -> Response:
+    """W_d(e^{j theta}) from u_n[n] to sigma[n] of the sampled SMC loop, theta = omega h.
+
+    z[n+1] = Phi z[n] + Gamma u[n - d] (exact ZOH of the true plant), u[n] = K z[n] + u_n[n] with
+    the equivalent control of eq. (7); g = (e^{j theta} I - Phi)^-1 Gamma e^{-j theta d} and
+    W_d = s g/(1 - K g). This is the loop the testbed runs (no h/2 approximation).
+    """
+    Phi, Gam = zoh_discretize(A_true, b_true, h)
+    s, A_n, b_n = np.asarray(s, float), np.asarray(A_nominal, float), np.asarray(b_nominal, float)
+    K = -(s @ A_n + k * s) / float(s @ b_n)
+    lam, V = np.linalg.eig(Phi)
+    Vinv_g = np.linalg.solve(V, Gam)
+    sV, KV = s @ V, K @ V
+
+    def Wd(theta):
+        th = np.atleast_1d(np.asarray(theta, dtype=float))
+        z = np.exp(1j * th)
+        res = Vinv_g[None, :] / (z[:, None] - lam[None, :])
+        L = z ** (-float(delay_samples))
+        sg, Kg = (res @ sV) * L, (res @ KV) * L
+        out = sg / (1.0 - Kg)
+        return out if np.ndim(theta) else out[0]
+
+    Wd.sample_time = h
+    return Wd
+
+
+def sampled_relay_cycles(Wd: Response, c: float, h: float, m_max: int) -> list[LimitCycle]:
+    """Symmetric periodic motions of u_n[n] = -c sign(sigma[n]) with half-period m samples, m = 1..m_max.
+
+    For the square sequence q (+1 for n < m, -1 for m <= n < 2m) the periodic response is
+    sigma = IDFT(W_d(2 pi k/2m) DFT(q)) (exact, finitely many harmonics); the cycle exists when
+    every sample has the sign the relay needs: sigma[n] < 0 where q = +1 and > 0 where q = -1
+    (Tsypkin's condition for sampled relay systems). Amplitude: max |sigma[n]| at the samples.
+    """
+    found = []
+    for m in range(1, m_max + 1):
+        N = 2 * m
+        q = np.where(np.arange(N) < m, 1.0, -1.0)
+        Q = np.fft.fft(q)
+        kk = np.arange(N)
+        theta = 2 * np.pi * kk / N
+        H = np.zeros(N, dtype=complex)
+        odd = (kk % 2) == 1
+        H[odd] = Wd(theta[odd])
+        sig = c * np.real(np.fft.ifft(H * Q))
+        if np.all(sig[:m] < 0) and np.all(sig[m:] > 0):
+            found.append(LimitCycle(1.0 / (N * h), float(np.max(np.abs(sig))), "sampled relay (exact ZOH loop, Tsypkin)"))
+    return found
+
+
+def sampled_critical_boundary_layer(Wd: Response, c: float, theta_min: float = 1e-4):
+    """(theta_pi, phi*_d): the lowest theta in [theta_min, pi] with Im W_d = 0, Re W_d < 0, and c |W_d| there."""
+    th = np.linspace(theta_min, np.pi, 20000)
+    v = Wd(th)
+    im = v.imag
+    for i in np.nonzero(np.sign(im[:-1]) * np.sign(im[1:]) <= 0)[0]:
+        r = th[i] if im[i] == 0 else optimize.brentq(lambda x: float(Wd(np.array([x]))[0].imag), th[i], th[i + 1])
+        w = Wd(np.array([r]))[0]
+        if w.real < 0:
+            return r, c * abs(w)
+    w = Wd(np.array([np.pi]))[0]
+    return (np.pi, c * abs(w)) if w.real < 0 else (None, None)
+
+
+def sampled_harmonic_balance_sat(Wd: Response, c: float, phi: float, h: float, theta_min: float = 1e-4) -> LimitCycle:
+    """c sat(sigma/phi) on the sampled loop: in-layer instability iff phi < phi*_d; amplitude from the saturation DF."""
+    th, star = sampled_critical_boundary_layer(Wd, c, theta_min)
+    method = "sampled loop + saturation DF"
+    if th is None or star <= phi:
+        return LimitCycle(None, None, method, exists=False)
+    g = star / c
+    A = optimize.brentq(lambda a: float(saturation_df(a, c, phi)) * g - 1.0, phi * (1 + 1e-12), phi * 1e9)
+    return LimitCycle(th / (2 * np.pi * h), A, method)
