@@ -40,6 +40,16 @@ _ROLLOUT_CONTROL = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_QF
 _FULL_STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
 
+def _as_slice(addresses):
+    """[a, a + 1] as slice(a, a + 2): basic indexing is several times cheaper than an index array."""
+    a, b = (int(v) for v in addresses)
+    return slice(a, a + 2) if b == a + 1 else np.array([a, b])
+
+
+def _shift(index, offset: int):
+    return slice(index.start + offset, index.stop + offset) if isinstance(index, slice) else index + offset
+
+
 class MujocoRig:
     """N MuJoCo rigs (models may differ per plant), advanced in lockstep.
 
@@ -83,10 +93,14 @@ class MujocoRig:
         m = self.models[0]
         theta, alpha = m.joint("theta"), m.joint("alpha")
         # resolved once by name; the hot loop then uses the addresses
-        self._qpos = np.array([theta.qposadr[0], alpha.qposadr[0]])
-        self._qvel = np.array([theta.dofadr[0], alpha.dofadr[0]])
+        self._qpos = _as_slice([theta.qposadr[0], alpha.qposadr[0]])
+        self._qvel = _as_slice([theta.dofadr[0], alpha.dofadr[0]])
         self._theta_dof = int(theta.dofadr[0])
         self._motor = m.actuator("motor").id
+        if not (isinstance(self._qpos, slice) and isinstance(self._qvel, slice)):
+            raise errors.ConfigError("joints theta and alpha must be adjacent in qpos and qvel (the builder's layout)")
+        # views into each MjData (its buffers never move), read and written in place every step
+        self._io = [(d.qpos[self._qpos], d.qvel[self._qvel], d.ctrl, d.qfrc_applied) for d in self.datas]
         self._torque_per_volt = np.array([disturbance_torque_per_volt(p) for p in self.params])
         errors.choice("stepping", stepping, STEPPING)
         constrained = bool(m.dof_frictionloss.any() or m.jnt_limited.any() or m.neq or m.ntendon
@@ -105,8 +119,8 @@ class MujocoRig:
             nstate = mujoco.mj_stateSize(m, _FULL_STATE)
             self._full = np.zeros((self.batch, nstate))
             # offsets in the full-physics state vector: [time, qpos, qvel, act, ...]
-            self._state_pos = 1 + self._qpos
-            self._state_vel = 1 + m.nq + self._qvel
+            self._state_pos = _shift(self._qpos, 1)
+            self._state_vel = _shift(self._qvel, 1 + m.nq)
             self._ctrl_buf = np.zeros((self.batch, 0, m.nu + m.nv))
             self._out_buf = np.zeros((self.batch, 0, nstate))
 
@@ -125,9 +139,9 @@ class MujocoRig:
             out[:, :2] = self._full[:, self._state_pos]
             out[:, 2:] = self._full[:, self._state_vel]
             return out
-        for i, d in enumerate(self.datas):
-            out[i, :2] = d.qpos[self._qpos]
-            out[i, 2:] = d.qvel[self._qvel]
+        for i, (qpos, qvel, _, _) in enumerate(self._io):
+            out[i, :2] = qpos
+            out[i, 2:] = qvel
         return out
 
     def step(self, voltage: np.ndarray, disturbance: np.ndarray) -> None:
@@ -150,9 +164,9 @@ class MujocoRig:
             return
         for j in range(disturbance.shape[0]):
             dj = disturbance[j]
-            for i, (m, d) in enumerate(zip(self.models, self.datas)):
-                d.ctrl[act] = voltage[i]          # MuJoCo clamps to ctrlrange
-                d.qfrc_applied[dof] = dj[i] * tpv[i]
+            for i, (m, d, (_, _, ctrl, qfrc)) in enumerate(zip(self.models, self.datas, self._io)):
+                ctrl[act] = voltage[i]          # MuJoCo clamps to ctrlrange
+                qfrc[dof] = dj[i] * tpv[i]
                 mujoco.mj_step(m, d)
 
     def warnings(self) -> int:
