@@ -193,6 +193,8 @@ class RunConfig:
 class TestbedConfig:
     """The whole scenario; ``TestbedConfig()`` is the Sec. 6 default."""
 
+    __test__ = False  # not a pytest test class despite the name
+
     plant: PlantConfig = field(default_factory=PlantConfig)
     sensors: SensorConfig = field(default_factory=SensorConfig)
     controller: ControllerSettings = field(default_factory=ControllerSettings)
