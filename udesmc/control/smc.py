@@ -337,7 +337,7 @@ class SlidingModeController:
             inside = np.zeros(self.batch, dtype=bool)
         elif law == "sat":
             z = sig_s * self.sb / self.eps
-            u_n = -self.rho(x, t) * np.clip(z, -1.0, 1.0)
+            u_n = -self.rho(x, t) * np.minimum(np.maximum(z, -1.0), 1.0)  # sat(z); np.clip's wrapper costs 2x
             inside = np.abs(z) <= 1.0
         elif law in ("ude1", "ude2"):
             u_n = self._ude(sig_s)
