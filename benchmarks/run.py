@@ -1,6 +1,6 @@
 """Speed of the testbed, measured side by side in one process: ``python benchmarks/run.py --out bench.json``.
 
-Every figure is the median of ``--repeats`` timings (default 5) with
+Every figure is the median of ``--repeats`` timings (default 3) with
 ``time.perf_counter``; the machine is shared, so the spread (min, max) is
 written too. Figures (keys of bench.json):
 
@@ -11,8 +11,8 @@ raw_mujoco_steps_per_s
     steps called one by one from Python.)
 single_run_steps_per_s, controller_overhead_us_per_step
     The default ``udesmc run`` scenario (N = 1, 1 physics step per control
-    period) through :func:`udesmc.simulation.rig.simulate_rig`, shortened to
-    ``SINGLE_T`` s. The overhead is the closed loop's time per control step
+    period, 10 s = 100000 steps) through :func:`udesmc.simulation.rig.simulate_rig`.
+    The overhead is the closed loop's time per control step
     minus the time of the plant's own stepping through the same plant object
     (``plant.state`` + ``plant.advance`` at a fixed voltage): controller,
     sensors and the loop's bookkeeping. (``controller_step_us``: the
@@ -21,7 +21,9 @@ batched_steps_per_s, batch_size, ratio_batched_to_raw
     The same scenario on ``BATCH`` plants sampled from the uncertainty set in
     one lockstep batch (``stepping="auto"``: ``mujoco.rollout`` on a
     persistent pool of one thread per core), physics steps of all plants per
-    second, and its ratio to the raw figure.
+    second. The machine is shared, so each batched timing is paired with a raw
+    timing taken just before it; ``ratio_batched_to_raw`` is the median of the
+    pairs' ratios (both see the same load).
 solve_ivp_speedup
     Sec. 5, the sat law of Table 1 (eps = 0.02, 0.2, 2; sinusoidal and
     sawtooth d: the 6 runs of the table) over the printed horizon 4 pi s.
@@ -30,7 +32,8 @@ solve_ivp_speedup
     batch through :func:`udesmc.simulation.simulate_linear` at the coarsest
     sample time h (equal to the integration step) in ``LADDER`` whose RMS of
     sigma over [2 pi, 4 pi] is within 1 % of the reference for every run.
-    The speed-up is the ratio of the wall times. (``solve_ivp_speedup_single``:
+    The speed-up is the median ratio of back-to-back pairs of wall times
+    (reference, ours). (``solve_ivp_speedup_single``:
     one run, N = 1, the eps = 0.02 sinusoidal case, at its own coarsest h.)
 rerun_overhead_fraction
     Writing the single run's Rerun recording (``udesmc.recording``) as a
@@ -65,7 +68,6 @@ from udesmc.testbed.config import TestbedConfig, apply_overrides
 from udesmc.testbed.run import package_versions
 from udesmc.testbed.scenario import build, recording_series, run_metrics
 
-SINGLE_T = 2.0       # s of the default scenario for the single run (20000 control steps)
 BATCH = 256
 BATCH_T = 0.2        # s per plant in the batch (2000 steps x 256 plants)
 RAW_STEPS = 20000
@@ -90,7 +92,8 @@ def timed(fn, repeats):
 
 
 # --------------------------------------------------------------------------- MuJoCo
-def bench_raw(repeats):
+def _raw_timer():
+    """A function timing RAW_STEPS open-loop mj_step calls in C (rollout on the calling thread)."""
     plant = build([TestbedConfig()], stepping="loop")[0]
     m = plant.models[0]
     d = mujoco.MjData(m)
@@ -100,8 +103,12 @@ def bench_raw(repeats):
     ctrl = np.zeros((1, RAW_STEPS, m.nu))
     pool = rollout.Rollout(nthread=0)
     out = np.zeros((1, RAW_STEPS, s0.size))
-    med, lo, hi, _ = timed(lambda: pool.rollout([m], [d], s0[None], ctrl, nstep=RAW_STEPS, state=out, skip_checks=True), repeats)
-    pool.close()
+    return m, d, lambda: pool.rollout([m], [d], s0[None], ctrl, nstep=RAW_STEPS, state=out, skip_checks=True)
+
+
+def bench_raw(repeats):
+    m, d, raw = _raw_timer()
+    med, lo, hi, _ = timed(raw, repeats)
 
     def python_loop():
         for _ in range(RAW_STEPS):
@@ -113,10 +120,11 @@ def bench_raw(repeats):
 
 
 def bench_single(repeats):
-    cfg = apply_overrides(TestbedConfig(), [f"run.t_final={SINGLE_T}"])
+    cfg = TestbedConfig()
+    t_final = cfg.run.t_final
     plant, ctrl, sens, dist, des = build([cfg], stepping="loop")
-    K = int(round(SINGLE_T / cfg.controller.sample_time))
-    loop = lambda: simulate_rig(plant, ctrl, sens, dist, SINGLE_T, nominal=des.nominal)  # noqa: E731
+    K = int(round(t_final / cfg.controller.sample_time))
+    loop = lambda: simulate_rig(plant, ctrl, sens, dist, t_final, nominal=des.nominal)  # noqa: E731
     med, lo, hi, traj = timed(loop, repeats)
 
     x, u, d = np.zeros((1, 4)), np.zeros(1), np.zeros((1, 1))
@@ -148,8 +156,16 @@ def bench_batched(repeats):
             for f in sample_factors(BATCH, seed=0)]
     plant, ctrl, sens, dist, des = build(cfgs)
     K = int(round(BATCH_T / base.controller.sample_time))
-    med, lo, hi, _ = timed(lambda: simulate_rig(plant, ctrl, sens, dist, BATCH_T, nominal=des.nominal), repeats)
+    _, _, raw = _raw_timer()
+    times, ratios = [], []
+    for _ in range(repeats):
+        t_raw, _, _, _ = timed(raw, 1)
+        t_batch, _, _, _ = timed(lambda: simulate_rig(plant, ctrl, sens, dist, BATCH_T, nominal=des.nominal), 1)
+        times.append(t_batch)
+        ratios.append((BATCH * K / t_batch) / (RAW_STEPS / t_raw))
+    med, lo, hi = statistics.median(times), min(times), max(times)
     info = {"batched_steps_per_s": BATCH * K / med, "batched_spread_steps_per_s": [BATCH * K / hi, BATCH * K / lo],
+            "ratio_batched_to_raw": statistics.median(ratios), "ratio_batched_to_raw_pairs": ratios,
             "batch_size": BATCH, "batched_stepping": plant.stepping, "batched_threads": getattr(plant, "threads", 0)}
     plant.close()
     return info
@@ -202,7 +218,7 @@ def _ours(cases, h):
 
 
 def bench_solve_ivp(repeats):
-    ref_med, _, _, ref = timed(lambda: np.array([_reference(kind, eps) for kind, eps in S5_CASES]), max(1, repeats // 2))
+    ref_med, _, _, ref = timed(lambda: np.array([_reference(kind, eps) for kind, eps in S5_CASES]), 1)
     single_ref = ref_med / len(S5_CASES)  # the runs take similar times; the first case is timed below too
     one_med, _, _, _ = timed(lambda: _reference(*S5_CASES[0]), max(1, repeats // 2))
 
@@ -218,9 +234,17 @@ def bench_solve_ivp(repeats):
 
     h_all, err_all = coarsest(S5_CASES, ref)
     h_one, err_one = coarsest(S5_CASES[:1], ref[:1])
-    ours_med, _, _, _ = timed(lambda: _ours(S5_CASES, h_all), repeats)
+    # pairs (reference, ours) timed back to back, so both see the same load
+    pairs, ours_times = [], []
+    for _ in range(repeats):
+        t_ref, _, _, _ = timed(lambda: [_reference(kind, eps) for kind, eps in S5_CASES], 1)
+        t_ours, _, _, _ = timed(lambda: _ours(S5_CASES, h_all), 1)
+        pairs.append(t_ref / t_ours)
+        ours_times.append(t_ours)
+    ours_med = statistics.median(ours_times)
     one_ours, _, _, _ = timed(lambda: _ours(S5_CASES[:1], h_one), repeats)
-    return {"solve_ivp_speedup": ref_med / ours_med, "solve_ivp_s": ref_med, "ours_s": ours_med,
+    return {"solve_ivp_speedup": statistics.median(pairs), "solve_ivp_speedup_pairs": pairs,
+            "solve_ivp_s": ref_med, "ours_s": ours_med,
             "ours_sample_time": h_all, "ours_rms_sigma_rel_error_max": err_all,
             "solve_ivp_runs": len(S5_CASES), "solve_ivp_mean_s_per_run": single_ref,
             "solve_ivp_speedup_single": one_med / one_ours, "ours_sample_time_single": h_one,
@@ -244,15 +268,14 @@ def machine() -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="bench.json")
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     res = {"machine": machine(), "versions": package_versions(), "repeats": args.repeats}
     res.update(bench_raw(args.repeats))
     single, run = bench_single(args.repeats)
     res.update(single)
-    res.update(bench_batched(max(1, args.repeats // 2)))
-    res["ratio_batched_to_raw"] = res["batched_steps_per_s"] / res["raw_mujoco_steps_per_s"]
+    res.update(bench_batched(args.repeats))
     res.update(bench_rerun(run, args.repeats))
     res.update(bench_solve_ivp(args.repeats))
     res["machine"]["load_average_1min_end"] = os.getloadavg()[0]
