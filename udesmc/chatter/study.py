@@ -342,7 +342,7 @@ def run_chatter(out="results", quick: bool = False, workers: int = 2) -> list:
     """Run the study and write chatter.json, chatter.md and chatter_feasibility.png into ``out``."""
     t_start = time.perf_counter()
     d = definitions.load("chatter")
-    if quick:
+    if quick and "effects" in d["quick"]:
         d["effects"] = {k: v for k, v in d["effects"].items() if k in d["quick"]["effects"]}
     rules = d["classify"]
     cat_keys, cat_items = _catalogue_items(d, quick)
@@ -557,7 +557,7 @@ def _markdown(d, r, elapsed, quick) -> str:
          f"Command: `udesmc chatter{' --quick' if quick else ''}` (udesmc {__version__}; {elapsed:.1f} s). "
          "All numbers below come from this run.", ""]
     if quick:
-        L += ["**Quick mode**: shorter runs, fewer effects and a smaller map; numbers differ from the full run.", ""]
+        L += ["**Quick mode**: shorter runs and a smaller map; numbers differ from the full run.", ""]
     base = next(c for c in cases if c["dynamics"] == "ideal")["parameters"]
     L += ["## Scenario", "",
           "Sec. 6 model following (step 0.5 rad, d = 2 sin t V, reference model 48 with unity DC gain) on the MuJoCo "

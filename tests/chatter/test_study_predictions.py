@@ -1,0 +1,84 @@
+"""Prediction vs measurement inside the quick study, feasibility rule, sample-time scaling.
+
+Measured (quick): rig sliding-dynamics cases within 1.6 % in frequency (exact sampled loop and
+continuous LPRS), Sec. 5 loop within 1.7 % (LPRS) and 3.3 % (saturation DF); predicted
+layer widths inside the scanned 5 % bracket. Tolerances 5 % (frequency), 10 % (width).
+"""
+
+import pytest
+
+
+def _cases(study, prefix):
+    return [c for c in study["json"]["cases"] if c["dynamics"].startswith(prefix)]
+
+
+def test_rig_sliding_dynamics_prediction_within_5_percent(quick_study):
+    rows = _cases(quick_study, "rig_prediction/")
+    assert len(rows) >= 4
+    for c in rows:
+        assert c["status"] == "chatters"
+        assert c["metrics"]["f_ch_hz"] == pytest.approx(c["prediction"]["f_ch_hz"], rel=0.05), c["dynamics"]
+        cont = c["prediction"]["alternatives"][0]
+        assert c["metrics"]["f_ch_hz"] == pytest.approx(cont["f_ch_hz"], rel=0.05), c["dynamics"]
+
+
+def test_sec5_loop_prediction_within_5_percent(quick_study):
+    rows = _cases(quick_study, "sec5_linear/")
+    assert len(rows) == 6
+    for c in rows:
+        assert c["status"] == "chatters"
+        assert c["metrics"]["cycle_f_hz"] == pytest.approx(c["prediction"]["f_ch_hz"], rel=0.05), c["dynamics"]
+        if c["controller"] == "sign":  # the LPRS is exact for the relay: amplitude too
+            assert c["metrics"]["cycle_amplitude"] == pytest.approx(c["prediction"]["amplitude"], rel=0.10)
+
+
+def test_predicted_layer_width_matches_the_scan(quick_study):
+    found = 0
+    for c in quick_study["json"]["cases"]:
+        b = (c["prediction"] or {}).get("boundary_layer_removing_cycle")
+        if not b:
+            continue
+        key = "phi" if "predicted_phi" in b else "eps"
+        mid = b[f"bisection_width_{key}"]
+        assert mid is not None, c["dynamics"]
+        assert b[f"predicted_{key}"] == pytest.approx(mid, rel=0.10), c["dynamics"]
+        found += 1
+    assert found >= 4
+
+
+def test_sat_prediction_decides_chatter_on_the_catalogue(quick_study):
+    """The exact sampled loop says whether the sat law chatters at the default eps: it does at 500 Hz and
+    with a one-sample delay (eps* just above eps), not otherwise; frequency within 5 % where it does."""
+    for c in quick_study["json"]["cases"]:
+        if "/" in c["dynamics"] or c["controller"] != "sat" or c["prediction"] is None:
+            continue
+        p = c["prediction"]
+        assert (p["f_ch_hz"] is not None) == (c["status"] == "chatters"), c["dynamics"]
+        if p["f_ch_hz"] is not None:
+            assert c["metrics"]["f_ch_hz"] == pytest.approx(p["f_ch_hz"], rel=0.05), c["dynamics"]
+
+
+def test_disturbance_biases_the_relay_below_the_symmetric_cycle(quick_study):
+    """Known limit of the symmetric-cycle prediction: with d = 2 sin t the sign law's switching is
+    asymmetric and the measured frequency (Welch peak) is 0.6-0.91 x the symmetric prediction."""
+    for c in quick_study["json"]["cases"]:
+        if "/" in c["dynamics"] or c["controller"] != "sign" or c["prediction"] is None:
+            continue
+        ratio = c["metrics"]["f_ch_hz"] / c["prediction"]["f_ch_hz"]
+        assert 0.5 < ratio <= 1.0, c["dynamics"]
+
+
+def test_feasibility_map_follows_the_sampling_rule(quick_study):
+    """Quick map (tau 0.5, 2, 10 ms): every cell is stable exactly where k + 1/tau <= pi/(4 Delta)."""
+    fea = quick_study["json"]["feasibility"]
+    assert fea["rule_agreement"]["agree"] == fea["rule_agreement"]["total"] == len(fea["cells"]) == 48
+
+
+def test_sample_time_scaling(quick_study):
+    """Sign law: A_sigma ~ h (slope 0.996 measured; Levant). Sat and proposed: A_sigma does not depend on h
+    once the in-layer loop is stable (slope ~1e-6 measured): their accuracy is set by eps and tau."""
+    laws = quick_study["json"]["scaling"]["laws"]
+    assert laws["sign"]["slope_log_amplitude"] == pytest.approx(1.0, abs=0.1)
+    for law in ("sat", "proposed"):
+        assert laws[law]["finest_regime"] == "stable"
+        assert abs(laws[law]["slope_log_amplitude_finest_regime"]) < 0.05
