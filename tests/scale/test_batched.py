@@ -10,7 +10,8 @@ import pytest
 
 from udesmc import errors
 from udesmc.plants.rig import ROLLOUT_MIN_BATCH, MujocoRig
-from udesmc.testbed.config import TestbedConfig, apply_overrides
+from udesmc.testbed.config import TestbedConfig as Config  # not "Test*": pytest would try to collect it
+from udesmc.testbed.config import apply_overrides
 from udesmc.testbed.scenario import run_scenarios, true_parameters, model_options
 
 FACTORS = ("spring_stiffness", "link_inertia", "torque_constant", "back_emf_constant")
@@ -23,7 +24,7 @@ def _configs(n, extra=(), seed=3):
     out = []
     for f in rng.uniform(0.6, 1.4, (n, len(FACTORS))):
         sets = [f"plant.uncertainty.{k}={float(v)!r}" for k, v in zip(FACTORS, f)]
-        out.append(apply_overrides(TestbedConfig(), ["run.t_final=0.2", *extra, *sets]))
+        out.append(apply_overrides(Config(), ["run.t_final=0.2", *extra, *sets]))
     return out
 
 
@@ -51,7 +52,7 @@ def test_batch_equals_single_runs():
 
 
 def test_auto_selection():
-    cfg = TestbedConfig()
+    cfg = Config()
     params = [true_parameters(cfg)] * ROLLOUT_MIN_BATCH
     assert MujocoRig(params[:1], model_options(cfg)).stepping == "loop"
     big = MujocoRig(params, model_options(cfg))

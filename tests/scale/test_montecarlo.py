@@ -12,7 +12,8 @@ import pytest
 from udesmc import errors
 from udesmc.cli import main
 from udesmc.scale import montecarlo as mc
-from udesmc.testbed.config import TestbedConfig, apply_overrides
+from udesmc.testbed.config import TestbedConfig as Config  # not "Test*": pytest would try to collect it
+from udesmc.testbed.config import apply_overrides
 from udesmc.testbed.scenario import run_scenarios
 
 SHORT = ["run.t_final=0.2"]
@@ -32,8 +33,8 @@ def test_latin_hypercube_is_stratified_and_seeded():
 
 
 def test_batch_size_memory_cap():
-    assert mc.batch_size_for(apply_overrides(TestbedConfig(), SHORT)) == mc.BATCH_SIZE
-    long = TestbedConfig()  # 10 s at 0.1 ms: 100001 samples
+    assert mc.batch_size_for(apply_overrides(Config(), SHORT)) == mc.BATCH_SIZE
+    long = Config()  # 10 s at 0.1 ms: 100001 samples
     expected = mc.MEMORY_BUDGET_BYTES // (mc.BYTES_PER_PLANT_SAMPLE * 100001)
     assert mc.batch_size_for(long) == expected < mc.BATCH_SIZE
 
@@ -55,7 +56,7 @@ def test_end_to_end_small(tmp_path):
     # batch of 3 + batch of 1 equal a single run of the worst plant (no mixing across the batch axis)
     c = res["controllers"]["sat"]
     worst = c["worst_plant"]
-    cfg = apply_overrides(TestbedConfig(), [*SHORT, 'controller.law="sat"'])
+    cfg = apply_overrides(Config(), [*SHORT, 'controller.law="sat"'])
     cfg = mc._plant_config(cfg, "sat", [worst["factors"][k] for k in mc.FACTORS], mc.FACTORS)
     single = run_scenarios([cfg]).metrics[0]
     assert single["tracking_rms"]["x1"] == pytest.approx(worst["metrics"]["tracking_rms"]["x1"], rel=1e-10)
@@ -73,7 +74,7 @@ def test_diverging_plant_is_isolated(monkeypatch):
         return real(configs)
 
     monkeypatch.setattr(mc, "run_scenarios", fake)
-    res = mc.run_montecarlo(4, seed=1, controllers=("sat",), base=apply_overrides(TestbedConfig(), SHORT))
+    res = mc.run_montecarlo(4, seed=1, controllers=("sat",), base=apply_overrides(Config(), SHORT))
     c = res["controllers"]["sat"]
     bad = [p["link_inertia"] > 1.2 for p in res["plants"]]
     assert c["diverged"] == sum(bad) >= 1
@@ -88,3 +89,12 @@ def test_bad_input_exit_2(args, tmp_path, capsys):
     assert main(["montecarlo", *args, "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("udesmc: error:")
+
+
+def test_keep_trajectories(tmp_path):
+    out = tmp_path / "mc"
+    assert main(["montecarlo", "--n", "2", "--controller", "sat", "--keep-trajectories", "--out", str(out),
+                 "--set", "run.t_final=0.1"]) == 0
+    with np.load(out / "traces.npz") as z:
+        assert {"sat/0/y", "sat/1/y_m", "sat/1/voltage", "sat/0/sigma", "sat/0/t"} <= set(z.files)
+        assert z["sat/0/y"].shape == ((1001 - 1) // mc.TRACE_STRIDE + 1,)  # every TRACE_STRIDE-th of 1001 samples
