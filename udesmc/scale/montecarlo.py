@@ -48,8 +48,9 @@ DEFAULT_CONTROLLERS = ("proposed", "sat")
 BATCH_SIZE = 64
 #: cap on one batch's trajectory memory; the batch shrinks for long runs
 MEMORY_BUDGET_BYTES = 1 << 30
-#: trajectory + metric temporaries per plant and sample (22 float64 signals, 2 bool, headroom)
-BYTES_PER_PLANT_SAMPLE = 256
+#: trajectory + metric temporaries per plant and sample: 22 float64 signals and 2 bool make 178;
+#: the measured peak is about 300 (1.31 GB RSS for 41 plants x 100001 samples), plus headroom
+BYTES_PER_PLANT_SAMPLE = 384
 #: keep every TRACE_STRIDE-th sample of the traces when trajectories are kept
 TRACE_STRIDE = 10
 
