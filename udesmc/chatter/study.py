@@ -168,6 +168,7 @@ def _run_rig_batch(item) -> list[dict]:
         flat = {k: m["chatter"][k] for k in METRIC_KEYS}
         flat.update(tracking_rms=m["tracking_rms"], max_abs_control=m["max_abs_control"],
                     saturation_fraction=m["saturation_fraction"], chatter_amplitude_hf=float(hf_amp[i]),
+                    fraction_outside_layer=m["fraction_outside_layer"],
                     max_abs_theta=float(np.max(np.abs(tr.extra["theta_alpha"][i, :, 0]))))
         row = {"status": "ok", "metrics": flat, "prediction": predict_rig(cfg, f_min_hz) if predict else None}
         if sustain:
@@ -338,6 +339,63 @@ def _bracket(values, sustained):
     return lo, hi
 
 
+#: widths per bracket in the second bisection round
+REFINE_POINTS = 8
+
+
+def _sustained_flags(rows):
+    return [r.get("sustained", True) or r.get("status", "ok") != "ok" for r in rows]
+
+
+def _refine_brackets(lin, lin_res, rp_keys, rp_items, rp_res, workers) -> None:
+    """Second bisection round: REFINE_POINTS widths inside each bracket of the first scan, batched.
+
+    The results are appended to the first round's (in place), so the reported bracket is the
+    narrowest over both rounds (resolution (hi - lo)/(REFINE_POINTS + 1) of the first bracket).
+    """
+    jobs, sinks = [], []
+    # Sec. 5 loop: one batch over every case's refined widths
+    owners = lin["bisection_owners"]
+    rows = lin_res[2]["rows"]
+    pl = lin["pl"]
+    lags, delays, eps, new_owners = [], [], [], []
+    for i in sorted({i for i, _ in owners}):
+        pairs = [(f * lin["phi_star"][i], r["sustained"]) for (j, f), r in zip(owners, rows) if j == i]
+        lo, hi = _bracket([p for p, _ in pairs], [st for _, st in pairs])
+        if lo is None or hi is None:
+            continue
+        for w in np.linspace(lo, hi, REFINE_POINTS + 2)[1:-1]:
+            lags.append(lin["cases"][i][0])
+            delays.append(lin["cases"][i][1])
+            eps.append(w)
+            new_owners.append((i, w / lin["phi_star"][i]))
+    if eps:
+        jobs.append(("linear", ("sat", lags, delays, eps, pl)))
+        sinks.append(("linear", new_owners))
+    # rig: one batch per variant
+    for j, ((name, law, extra), item) in enumerate(zip(rp_keys, rp_items)):
+        if law != "bisection":
+            continue
+        eps_star, factors = extra
+        lo, hi = _bracket([f * eps_star for f in factors], _sustained_flags(rp_res[j]))
+        if lo is None or hi is None:
+            continue
+        widths = np.linspace(lo, hi, REFINE_POINTS + 2)[1:-1]
+        base = item[0][0]
+        grid = [cfgmod.apply_overrides(base, [f"controller.eps={w}"]) for w in widths]
+        jobs.append(("rig", (grid, item[1], item[2], False, True)))
+        sinks.append(("rig", (j, [w / eps_star for w in widths])))
+    for (kind, sink), res in zip(sinks, _pool_map(_dispatch, jobs, workers)):
+        if kind == "linear":
+            lin["bisection_owners"] = lin["bisection_owners"] + sink
+            lin_res[2]["rows"] = lin_res[2]["rows"] + res["rows"]
+        else:
+            j, facs = sink
+            name, law, (eps_star, factors) = rp_keys[j]
+            rp_keys[j] = (name, law, (eps_star, list(factors) + facs))
+            rp_res[j] = rp_res[j] + res
+
+
 def run_chatter(out="results", quick: bool = False, workers: int = 2) -> list:
     """Run the study and write chatter.json, chatter.md and chatter_feasibility.png into ``out``."""
     t_start = time.perf_counter()
@@ -356,6 +414,7 @@ def run_chatter(out="results", quick: bool = False, workers: int = 2) -> list:
     lin_res, rig_res = results[:len(lin_items)], results[len(lin_items):]
     n1, n2, n3 = len(cat_items), len(cat_items) + len(fea_items), len(cat_items) + len(fea_items) + len(sca_items)
     cat_res, fea_res, sca_res, rp_res = rig_res[:n1], rig_res[n1:n2], rig_res[n2:n3], rig_res[n3:]
+    _refine_brackets(lin, lin_res, rp_keys, rp_items, rp_res, workers)
 
     cases = []
     for (name, law), item, res in zip(cat_keys, cat_items, cat_res):
@@ -404,8 +463,7 @@ def _rig_prediction_cases(d, keys, items, res, rules) -> list:
     for (name, law, extra), item, rows in zip(keys, items, res):
         if law == "bisection":
             eps_star, factors = extra
-            lo, hi = _bracket([f * eps_star for f in factors], [r.get("sustained", True) or r["status"] != "ok"
-                                                                 for r in rows])
+            lo, hi = _bracket([f * eps_star for f in factors], _sustained_flags(rows))
             pending[name] = {"predicted_eps": eps_star, "bisection_bracket_eps": [lo, hi],
                              "bisection_width_eps": None if lo is None or hi is None else 0.5 * (lo + hi)}
             continue
@@ -475,7 +533,9 @@ def _feasibility(d, keys, res, rules) -> dict:
                           "status": classify(row, rules), "rule_holds": bool(P.stability_rule(k, tau, h, nd * h)),
                           "rule_margin": (k + 1 / tau) * 4 * delta / math.pi,
                           "hf_ratio": None if row["metrics"] is None else row["metrics"]["hf_ratio"],
-                          "tracking_rms_x1": None if row["metrics"] is None else row["metrics"]["tracking_rms"]["x1"]})
+                          "tracking_rms_x1": None if row["metrics"] is None else row["metrics"]["tracking_rms"]["x1"],
+                          "fraction_outside_layer": None if row["metrics"] is None
+                          else row["metrics"]["fraction_outside_layer"]})
     agree = [c for c in cells if (c["status"] == "stable") == c["rule_holds"]]
     return {"rule": "k + 1/tau <= pi/(4 Delta), Delta = t_compute + h/2", "k": k,
             "classification": {"diverges": "SimulationDiverged, max |theta| > watchdog "
@@ -544,6 +604,7 @@ def _feasibility_figure(fea):
             ax.set_ylabel("tau [ms]")
             ax.set_title(f"{law}, compute delay {nd} sample(s)")
             ax.legend(fontsize=7)
+    fig.tight_layout()
     return fig
 
 
@@ -595,9 +656,13 @@ def _markdown(d, r, elapsed, quick) -> str:
                             f"{100 * (p['rms_sigma'] / s['rms_sigma'] - 1):+.0f} %",
                             f"{100 * (p['tracking_rms']['x1'] / s['tracking_rms']['x1'] - 1):+.0f} %",
                             _verdict(s, p)])
+    counts = {k: sum(1 for r_ in summary if r_[-1].startswith(k)) for k in ("proposed lower", "sat lower", "tie")}
     L += ["## Proposed law against the sat law at the same eps", "",
           "Change of the proposed law's metric relative to sat (negative: the proposed law is lower). "
-          "Chatter verdict on TV_u (a tie is within 5 %).", "",
+          "Chatter verdict on TV_u (a tie is within 5 %): proposed lower on "
+          f"{counts['proposed lower']}, sat lower on {counts['sat lower']}, tie on {counts['tie']} of {len(summary)} "
+          "effects. Where neither law chatters (both `stable`) there is no chatter to reduce; the proposed law's "
+          "lower RMS sigma and tracking error there are the UDE's estimation at work, not chatter reduction.", "",
           md_table(["effect", "sat status", "proposed status", "TV_u", "RMS sigma", "RMS e_y", "chatter (TV_u)"], summary), ""]
     # predictions
     L += ["## Prediction against measurement", "",
@@ -630,9 +695,10 @@ def _markdown(d, r, elapsed, quick) -> str:
             tab.append([c["dynamics"] + " (eps)", b["predicted_eps"], _g(b["bisection_bracket_eps"][0]),
                         _g(b["bisection_bracket_eps"][1]), _pct(b["predicted_eps"], b["bisection_width_eps"])])
     L += ["### Boundary-layer width that removes the limit cycle", "",
-          "Predicted phi* = c |W(j Omega_pi)|; measured: a batched scan of widths (factors of phi*), bracket = "
-          "(widest that still chatters, narrowest that does not); a width chatters when the >20 Hz part of sigma "
-          "keeps >= 90 % of its peak-to-peak from one quarter of the window to the next.", "",
+          "Predicted phi* = c |W(j Omega_pi)| (rig: eps* = s b c |W_d| of the sampled loop); measured: a batched "
+          "bisection in two rounds (widths at factors 0.6-1.5 of the prediction, then 8 widths inside the first "
+          "bracket), bracket = (widest that still chatters, narrowest that does not); a width chatters when the "
+          ">20 Hz part of sigma keeps >= 90 % of its peak-to-peak from one quarter of the window to the next.", "",
           md_table(["loop", "predicted", "still chatters at", "calm at", "pred vs bracket mid"], tab), ""]
     tab = []
     for c in cases:
@@ -661,6 +727,19 @@ def _markdown(d, r, elapsed, quick) -> str:
     L += ["## Feasibility map (UDE loop)", "", f"Rule: {fea['rule']} (k = {fea['k']:g}). Engine: {fea['engine']}. "
           f"Rule and simulation agree (stable <=> rule holds) in {fea['rule_agreement']['agree']} of "
           f"{fea['rule_agreement']['total']} cells.", "", "![feasibility](chatter_feasibility.png)", ""]
+    off = [c for c in fea["cells"] if (c["status"] == "stable") != c["rule_holds"]]
+    if off:
+        L += ["Cells where rule and simulation disagree:", ""]
+        for c in off:
+            why = ("the rule holds but the run leaves the layer "
+                   f"({100 * c['fraction_outside_layer']:.0f} % of the samples outside): the slow UDE lets sigma "
+                   "reach the layer edge and the relay of eq. (32) switches there (layer-edge chatter, not a "
+                   "sampling effect)" if c["rule_holds"] and c["fraction_outside_layer"] else
+                   "the rule fails but the run is stable (the rule's 45 deg margin is conservative)"
+                   if not c["rule_holds"] else "the rule holds but the run is not stable")
+            L.append(f"- {c['law']}, {c['rate_hz']:g} Hz, compute delay {c['compute_delay_samples']}, "
+                     f"tau = {c['tau'] * 1e3:g} ms: {c['status']}; {why}.")
+        L.append("")
     tab = [[c["law"], c["rate_hz"], c["compute_delay_samples"], c["tau"] * 1e3, c["status"],
             "holds" if c["rule_holds"] else "violated", c["rule_margin"], _g(c["hf_ratio"])] for c in fea["cells"]]
     L += [md_table(["law", "rate [Hz]", "t_compute [samples]", "tau [ms]", "status", "rule", "(k+1/tau) 4 Delta/pi", "E_HF"], tab), ""]
