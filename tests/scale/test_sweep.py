@@ -112,15 +112,31 @@ def test_retry_bounded_then_resume_retries_failed(sweep_file, tmp_path):
     assert counts["submitted"] == 0 and counts["skipped"] == 4
 
 
-def test_dask_local_cluster(sweep_file, tmp_path):
+@pytest.fixture(scope="module")
+def dask_cluster():
     distributed = pytest.importorskip("distributed", reason="dask[distributed] not installed (pip install 'udesmc[dask]')")
-    base, points, _ = sw.load_sweep(sweep_file)
     # one worker process on loopback: tasks and results cross a real TCP connection and pickling
     with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=True, host="127.0.0.1",
-                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+                                  dashboard_address=None) as cluster:
+        yield cluster
+
+
+def test_dask_local_cluster(dask_cluster, sweep_file, tmp_path):
+    import distributed
+
+    base, points, _ = sw.load_sweep(sweep_file)
+    with distributed.Client(dask_cluster) as client:
         counts = sw.run_sweep(base, points[:2], tmp_path / "out", client.get_executor())
     assert counts["ok"] == 2
     assert {r["point"]["controller.tau"] for r in _lines(tmp_path / "out")} == {0.01, 0.001}
+
+
+def test_dask_scheduler_address_from_cli(dask_cluster, sweep_file, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["sweep", str(sweep_file), "--executor", "dask", "--scheduler", dask_cluster.scheduler_address,
+                 "--out", str(out)]) == 0
+    assert "ok 4" in capsys.readouterr().out
+    assert len(_lines(out)) == 4
 
 
 @pytest.mark.parametrize("text, needle", [
