@@ -116,13 +116,15 @@ def _controller(law="sat", batch=3, reference=0.5, variant="unity_dc"):
 
 
 def _spy(ctrl):
-    """Record the (e, w) the model-following layer hands to the SMC."""
+    """Record the (e, s w) the model-following layer hands to the SMC (it passes the
+    known drift already projected on s, as ``sigma_drift``)."""
     calls = []
     inner = ctrl.smc.step
 
-    def step(t, err, drift):
-        calls.append((np.array(err), np.array(drift)))
-        return inner(t, err, drift)
+    def step(t, err, w=None, sigma_drift=None):
+        assert w is None, "the model-following layer passes s w, not w"
+        calls.append((np.array(err), np.array(sigma_drift)))
+        return inner(t, err, sigma_drift=sigma_drift)
 
     ctrl.smc.step = step
     return calls
@@ -139,11 +141,12 @@ def test_error_and_drift_satisfy_the_error_dynamics_on_the_nominal_plant():
     z_m = rng.normal(size=(4, 4))
     ctrl.reset(z_m0=z_m)  # the first step after a reset uses z_m as given
     u = ctrl.step(0.0, x).copy()
-    err, drift = calls[-1]
+    err, s_drift = calls[-1]
     z = x @ T.T
     r = ctrl.r
     np.testing.assert_allclose(err, z - z_m, rtol=0, atol=1e-12 * np.abs(z).max())
-    np.testing.assert_allclose(drift, z_m @ (A - A_m).T - r[:, None] * B_m, rtol=1e-12, atol=1e-12)
+    drift = z_m @ (A - A_m).T - r[:, None] * B_m  # w of the error dynamics, written independently
+    np.testing.assert_allclose(s_drift, drift @ s, rtol=1e-12, atol=1e-12 * np.abs(drift @ s).max())
     lhs = (z @ A.T + u[:, None] * B) - (z_m @ A_m.T + r[:, None] * B_m)
     rhs = err @ A.T + drift + u[:, None] * B
     scale = np.abs(z @ A.T).max() + np.abs(u[:, None] * B).max()
@@ -162,12 +165,12 @@ def test_equivalent_control_makes_sigma_star_decay_at_rate_k(law):
     for k in range(5):
         x = rng.normal(scale=0.1, size=(3, 4))
         ctrl.step(k * H, x)
-        err, drift = calls[-1]
+        err, s_drift = calls[-1]
         sig = ctrl.signals
-        sigma_dot = (err @ A.T + drift + sig.u_eq[:, None] * B) @ s
+        sigma_dot = (err @ A.T + sig.u_eq[:, None] * B) @ s + s_drift
         expected = -5.0 * sig.sigma_star - 5.0 * (sig.sigma - sig.sigma_star)
         np.testing.assert_allclose(sig.sigma, err @ s, rtol=1e-12)
-        scale = np.abs(err @ A.T @ s).max() + np.abs(drift @ s).max()
+        scale = np.abs(err @ A.T @ s).max() + np.abs(s_drift).max()
         np.testing.assert_allclose(sigma_dot, expected, rtol=0, atol=1e-9 * scale)
 
 

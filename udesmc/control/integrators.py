@@ -55,6 +55,7 @@ class IntegratorChain:
         self.ad, self.bd = np.asarray(ad), np.asarray(bd)[:, 0]
         self.cd, self.dd = np.asarray(cd), np.asarray(dd)[:, 0]
         self._cd_inv = np.linalg.inv(self.cd)
+        self._unit_order1 = order == 1 and self.ad[0, 0] == 1.0
         self.state = np.zeros((batch, order))
         self._fresh = np.ones(batch, dtype=bool)
         self._any_fresh = True
@@ -101,16 +102,15 @@ class IntegratorChain:
     def advance(self, sigma: np.ndarray, mask: np.ndarray | None = None) -> None:
         """State update xi[k+1] = Ad xi[k] + Bd sigma[k] (only where ``mask``)."""
         self.prepare(sigma)
-        if self.order == 1:
-            new = self.state * self.ad[0, 0]
-            new += sigma[:, None] * self.bd[0]
+        if mask is not None and not mask.all():
+            new = self.state @ self.ad.T + sigma[:, None] * self.bd
+            self.state = np.where(mask[:, None], new, self.state)
+        elif self._unit_order1:
+            self.state += sigma[:, None] * self.bd  # order 1 with Ad = 1 (every rule here)
         else:
             new = self.state @ self.ad.T
             new += sigma[:, None] * self.bd
-        if mask is None or mask.all():
             self.state = new
-        else:
-            self.state = np.where(mask[:, None], new, self.state)
 
     def output_gains(self, coef: np.ndarray):
         """Fold output weights into the state: for c (N, order) weights on y,

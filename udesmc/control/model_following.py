@@ -76,7 +76,7 @@ class ModelFollowingController:
     A_m, B_m : arrays
         Reference model (eq. 48).
     reference : callable
-        r(t) -> (N,) (or a scalar broadcast to N).
+        r(t) -> a float (the same for every element) or an array (N,).
     batch : int
         N.
 
@@ -84,7 +84,7 @@ class ModelFollowingController:
     -----
     The reference model is advanced exactly (ZOH on r, ``scipy.signal.cont2discrete``)
     at the controller's sample time. :attr:`signals` holds the SMC's signals;
-    :attr:`z` and :attr:`z_m` the current plant and model states.
+    :attr:`z_m` and :attr:`r` the model state and the reference at the current sample.
     """
 
     def __init__(self, config: ControllerConfig, A, B, s, T, A_m, B_m, reference, batch: int = 1):
@@ -97,10 +97,13 @@ class ModelFollowingController:
         self.reference = reference
         ad, bd, *_ = signal.cont2discrete((self.A_m, self.B_m[:, None], np.eye(4), np.zeros((4, 1))),
                                           config.sample_time, method="zoh")
-        self._adT, self._bd = np.asarray(ad).T, np.asarray(bd)[:, 0]
-        self._drift = (self.A - self.A_m).T
-        self.signals: ControlSignals = self.smc.signals
-        self.z = np.zeros((self.batch, 4))
+        ad, bd = np.asarray(ad), np.asarray(bd)[:, 0]
+        s_vec = self.smc.s
+        # one product gives the next model state z_m[k+1] = Ad z_m + Bd r (columns 0-3)
+        # and the known drift of sigma, s w = s (A - A_m) z_m - s B_m r (column 4)
+        self._fused = np.hstack([ad.T, ((self.A - self.A_m).T @ s_vec)[:, None]])
+        self._fused_r = np.concatenate([bd, [-(s_vec @ self.B_m)]])
+        self._TT = self.T.T.copy()
         self.z_m = np.zeros((self.batch, 4))
         self.r = np.zeros(self.batch)
         self.reset()
@@ -109,20 +112,29 @@ class ModelFollowingController:
     def sb(self) -> float:
         return self.smc.sb
 
+    @property
+    def signals(self) -> ControlSignals:
+        """The SMC's signals of the last step."""
+        return self.smc.signals
+
     def reset(self, z_m0=None) -> None:
         """Reset the SMC and the reference model (z_m(0) = 0 by default, as in Sec. 6)."""
         self.smc.reset()
-        self.z_m[:] = 0.0 if z_m0 is None else z_m0
-        self._t_prev = None
+        self._z_m_next = np.zeros((self.batch, 4)) if z_m0 is None else np.array(
+            np.broadcast_to(np.asarray(z_m0, dtype=float), (self.batch, 4)))
+        self.z_m = self._z_m_next
 
     def step(self, t: float, x: np.ndarray, w=None) -> np.ndarray:
-        """Voltage u (N,) at sample time t from the measured state x (N, 4)."""
-        if self._t_prev is not None:
-            # advance the model over the last sample with the r held there
-            self.z_m = self.z_m @ self._adT + self.r[:, None] * self._bd
-        self._t_prev = t
+        """Voltage u (N,) at sample time t from the measured state x (N, 4).
+
+        ``z_m`` and ``r`` are the model state and reference at this sample.
+        The model is advanced exactly over the sample with this r held (ZOH).
+        """
+        z_m = self.z_m = self._z_m_next
         self.r[:] = self.reference(t)
-        self.z = x @ self.T.T
-        err = self.z - self.z_m
-        drift = self.z_m @ self._drift - self.r[:, None] * self.B_m
-        return self.smc.step(t, err, drift)
+        fused = z_m @ self._fused
+        fused += self.r[:, None] * self._fused_r
+        self._z_m_next = fused[:, :4]
+        err = x @ self._TT       # z = T x
+        err -= z_m               # e = z - z_m
+        return self.smc.step(t, err, sigma_drift=fused[:, 4])

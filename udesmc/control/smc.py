@@ -43,7 +43,7 @@ import numpy as np
 from udesmc import errors
 from udesmc.control.integrators import RULES as INTEGRATOR_RULES
 from udesmc.control.integrators import IntegratorChain
-from udesmc.control.surface import initial_term, sliding_variable
+from udesmc.control.surface import initial_term
 
 LAWS = ("sign", "sat", "ude1", "ude2", "proposed")
 SURFACES = ("conventional", "modified")
@@ -158,7 +158,8 @@ class ControllerConfig:
 
 @dataclass
 class ControlSignals:
-    """Signals of one control step, each of shape (N,) and updated in place.
+    """Signals of one control step, each of shape (N,), replaced by every step
+    (read them after the step; copy to keep them).
 
     ``sigma`` (eq. 5), ``sigma_star`` (eq. 21; equal to sigma on the
     conventional surface), ``u_eq`` (eq. 7/24), ``u_n`` (eq. 8/9/25/30/32),
@@ -263,8 +264,12 @@ class SlidingModeController:
             self.ude_gain_sigma = (self.coef[:, 0] + g_sig) / self.sb
             self.ude_gain_state = g_state / self.sb
         self._k_sb = self.k / self.sb
+        self._s_sA = np.stack([self.s, self.sA], axis=1)
+        #: alpha as a float when it is the same for every element (cheaper exp), else None
+        self._alpha_uniform = float(self.alpha[0]) if np.all(self.alpha == self.alpha[0]) else None
         self.signals = ControlSignals.empty(self.batch)
         self.u = np.zeros(self.batch)
+        self._zeros = np.zeros(self.batch)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -289,15 +294,15 @@ class SlidingModeController:
         return r
 
     # ------------------------------------------------------------------- step
-    def _ude(self, sig: np.ndarray) -> np.ndarray:
-        """UDE branch u_n (eq. 25 or 30) from sigma* and the integrator state."""
+    def _ude_estimate(self, sig: np.ndarray) -> np.ndarray:
+        """UDE estimate e_hat = -u_n of eq. (25) or (30) from sigma* and the integrator state."""
         self.chain.prepare(sig)
         state, gain = self.chain.state, self.ude_gain_state
         acc = self.ude_gain_sigma * sig
         acc += state[:, 0] * gain[:, 0]
         if state.shape[1] == 2:
             acc += state[:, 1] * gain[:, 1]
-        return -acc
+        return acc
 
     def _bumpless_target(self, sig: np.ndarray) -> np.ndarray:
         """Integrals [I1, (0)] for which the UDE branch equals the previous u_n."""
@@ -305,26 +310,30 @@ class SlidingModeController:
         target[:, 0] = (-self.sb * self._u_n_prev - self.coef[:, 0] * sig) / self.coef[:, 1]
         return target
 
-    def step(self, t: float, x: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
+    def step(self, t: float, x: np.ndarray, w: np.ndarray | None = None,
+             sigma_drift: np.ndarray | None = None) -> np.ndarray:
         """Control at sample time t for states x (N, n); returns u (N,).
 
-        ``w`` (N, n) is the known exogenous drift (None: zero). The signals of
-        this step are in :attr:`signals`.
+        ``w`` (N, n) is the known exogenous drift (None: zero); a caller that
+        has s w already may pass it as ``sigma_drift`` (N,) instead. The
+        signals of this step are in :attr:`signals`.
         """
         c, sig = self.config, self.signals
-        sigma = sliding_variable(self.s, x)
+        proj = x @ self._s_sA          # [sigma = s x (eq. 5), s A x] in one product
+        sigma, known = proj[:, 0], proj[:, 1]
         if self.t0 is None:
             self.t0 = float(t)
             self.sigma0[:] = sigma
             self._sigma0_modified = self.modified * sigma
         tr = t - self.t0
-        known = x @ self.sA
         if w is not None:
             known += w @ self.s
+        if sigma_drift is not None:
+            known += sigma_drift
         if self._any_modified:
-            decay = initial_term(self._sigma0_modified, self.alpha, tr)
+            decay = initial_term(self._sigma0_modified, self._alpha_uniform or self.alpha, tr)
             sig_s = sigma - decay            # eq. (21)
-            known += self.alpha * decay      # eq. (22), (24)
+            known += (self._alpha_uniform or self.alpha) * decay  # eq. (22), (24)
         else:
             sig_s = sigma
         known /= self.sb
@@ -340,23 +349,23 @@ class SlidingModeController:
             u_n = -self.rho(x, t) * np.minimum(np.maximum(z, -1.0), 1.0)  # sat(z); np.clip's wrapper costs 2x
             inside = np.abs(z) <= 1.0
         elif law in ("ude1", "ude2"):
-            u_n = self._ude(sig_s)
-            e_hat = -u_n
+            e_hat = self._ude_estimate(sig_s)
+            u_n = -e_hat
             self.chain.advance(sig_s)
             inside = np.ones(self.batch, dtype=bool)
         else:  # proposed, eq. (31)-(32)
             g = sig_s if self._all_gate_star else np.where(self.gate_star, sig_s, sigma)
             gsb = g * self.sb
             inside = np.abs(gsb) <= self.eps
-            all_inside = inside.all()
+            all_inside = bool(inside[0]) if self.batch == 1 else bool(inside.all())
             if not (all_inside and self._all_inside_prev):
                 entry = inside & ~self._inside_prev
                 self.chain.reset(entry & self.policy_reset)
                 bump = entry & self.policy_bumpless
                 if bump.any():
                     self.chain.set_output(self._bumpless_target(sig_s), sig_s, bump)
-            u_ude = self._ude(sig_s)
-            e_hat = -u_ude
+            e_hat = self._ude_estimate(sig_s)
+            u_ude = -e_hat
             u_n = u_ude if all_inside else np.where(inside, u_ude, -self.rho(x, t) * np.sign(gsb))
             self.chain.advance(sig_s, None if all_inside else inside | self.policy_integrate)
             self._all_inside_prev = all_inside
@@ -364,11 +373,9 @@ class SlidingModeController:
         u = u_eq + u_n
         self._inside_prev = inside
         self._u_n_prev = u_n
-        sig.sigma[:] = sigma
-        sig.sigma_star[:] = sig_s
-        sig.u_eq[:] = u_eq
-        sig.u_n[:] = u_n
-        sig.e_hat[:] = e_hat
-        sig.branch[:] = ~inside  # BRANCH_OUTSIDE = 1 where outside
-        self.u[:] = u
+        # the signals are rebound, not copied: they are fresh arrays every step
+        sig.sigma, sig.sigma_star, sig.u_eq, sig.u_n = sigma, sig_s, u_eq, u_n
+        sig.e_hat = e_hat if not isinstance(e_hat, float) else self._zeros
+        sig.branch = ~inside  # BRANCH_OUTSIDE = 1 where outside
+        self.u = u
         return self.u

@@ -78,21 +78,21 @@ def boundary_layer_width(config: TestbedConfig, sb: float) -> float:
 
 
 def reference_signal(config: TestbedConfig, batch: int):
-    """r(t) as a callable returning (N,)."""
+    """r(t) as a callable returning a float (the same reference for every run of the batch)."""
     r = config.reference
-    a, w = r.amplitude, r.frequency_rad_s
+    a, w = float(r.amplitude), float(r.frequency_rad_s)
 
     def step(t):
-        return np.full(batch, a)
+        return a
 
     def square(t):
-        return np.full(batch, a * (1.0 if math.sin(w * t) >= 0 else -1.0))
+        return a if math.sin(w * t) >= 0 else -a
 
     def sinusoidal(t):
-        return np.full(batch, a * math.sin(w * t))
+        return a * math.sin(w * t)
 
     def zero(t):
-        return np.zeros(batch)
+        return 0.0
 
     return {"step": step, "square": square, "sinusoidal": sinusoidal, "zero": zero}[r.kind]
 
