@@ -12,6 +12,7 @@ import pytest
 
 from udesmc.cli import main
 from udesmc.scale import sweep as sw
+from udesmc.testbed import config as cfgmod
 
 SWEEP = """
 [sweep]
@@ -72,7 +73,7 @@ def test_local_end_to_end_and_resume(sweep_file, tmp_path):
     lines = (out / sw.RESULTS).read_text().splitlines()
     assert lines[3] == '{"id": "cut by a kill'  # the cut line stays alone on its line
     recs = [json.loads(x) for i, x in enumerate(lines) if i != 3]
-    assert sorted(r["id"] for r in recs) == sorted(sw.point_id(p) for p in points)  # each point exactly once
+    assert sorted(r["id"] for r in recs) == sorted(sw.point_id(p, base) for p in points)  # each point exactly once
     assert all(r["status"] == "ok" and r["metrics"]["tracking_rms"]["x1"] > 0 for r in recs)
 
 
@@ -90,6 +91,13 @@ class Flaky:
         if n <= self.fail:
             raise ConnectionError(f"worker lost (attempt {n})")
         return {"status": "ok", "metrics": {"value": point["controller.tau"]}, "seconds": 0.0}
+
+
+def test_changed_base_config_is_not_taken_as_finished(sweep_file, tmp_path):
+    """Resume must not reuse results computed on another base config: the ids include the base."""
+    base, points, _ = sw.load_sweep(sweep_file)
+    other = cfgmod.apply_overrides(base, [f"run.t_final={base.run.t_final * 2}"])
+    assert {sw.point_id(p, base) for p in points}.isdisjoint({sw.point_id(p, other) for p in points})
 
 
 def test_retry_bounded_then_resume_retries_failed(sweep_file, tmp_path):

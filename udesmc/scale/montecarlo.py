@@ -97,6 +97,8 @@ class Specification:
 def sample_factors(n: int, seed: int, sampling: str = "lhs", factors=FACTORS,
                    uncertainty: float = UNCERTAINTY) -> np.ndarray:
     """(n, len(factors)) scale factors, uniform in [1 - u, 1 + u] per factor, seeded."""
+    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
+        raise errors.ConfigError(f"--seed = {seed!r} is not allowed; allowed: an integer >= 0")
     if not isinstance(n, (int, np.integer)) or n < 1:
         raise errors.ConfigError(f"--n = {n!r} is not allowed; allowed: an integer >= 1")
     errors.choice("sampling", sampling, SAMPLINGS)

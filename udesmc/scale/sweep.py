@@ -86,9 +86,14 @@ def apply_point(base: cfgmod.TestbedConfig, point: dict) -> cfgmod.TestbedConfig
     return cfgmod.from_dict(data, base)
 
 
-def point_id(point: dict) -> str:
-    """A stable id of a point (its sorted JSON), 16 hex digits."""
-    return hashlib.sha256(json.dumps(point, sort_keys=True).encode()).hexdigest()[:16]
+def point_id(point: dict, base: cfgmod.TestbedConfig | None = None) -> str:
+    """A stable id of a point (its sorted JSON, and the base config when given), 16 hex digits.
+
+    With ``base``, changing the sweep's base configuration changes every id, so a
+    resumed sweep never takes results computed on another base for finished work.
+    """
+    key = point if base is None else {"point": point, "base": base.to_dict()}
+    return hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 def load_sweep(path) -> tuple[cfgmod.TestbedConfig, list[dict], int]:
@@ -130,7 +135,10 @@ def load_sweep(path) -> tuple[cfgmod.TestbedConfig, list[dict], int]:
         samples = sw.get("samples")
         if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
             raise errors.ConfigError(f"sweep.samples = {samples!r} is not allowed; allowed: an integer >= 1")
-        rng = np.random.default_rng(sw.get("seed", 0))
+        seed = sw.get("seed", 0)
+        if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+            raise errors.ConfigError(f"sweep.seed = {seed!r} is not allowed; allowed: an integer >= 0")
+        rng = np.random.default_rng(seed)
         points = []
         for _ in range(samples):
             pt = {}
@@ -179,8 +187,14 @@ def make_executor(kind: str = "local", workers: int | None = None, scheduler: st
     if workers is not None and (not isinstance(workers, int) or workers < 1):
         raise errors.ConfigError(f"--workers = {workers!r} is not allowed; allowed: an integer >= 1")
     if kind == "local":
-        with cf.ProcessPoolExecutor(max_workers=workers or os.cpu_count()) as pool:
+        pool = cf.ProcessPoolExecutor(max_workers=workers or os.cpu_count())
+        try:
             yield pool
+        except BaseException:
+            # interrupted: drop the queued points (a rerun resumes them) instead of running them unseen
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True)
         return
     try:
         from distributed import Client, LocalCluster
@@ -212,7 +226,7 @@ def run_sweep(base: cfgmod.TestbedConfig, points: list[dict], out, executor: cf.
     done = read_results(path)
     todo, seen = [], set()
     for pt in points:
-        pid = point_id(pt)
+        pid = point_id(pt, base)
         if pid in seen:
             continue
         seen.add(pid)
