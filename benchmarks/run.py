@@ -232,8 +232,11 @@ def bench_solve_ivp(repeats):
                 break
         return best
 
-    h_all, err_all = coarsest(S5_CASES, ref)
-    h_one, err_one = coarsest(S5_CASES[:1], ref[:1])
+    found_all, found_one = coarsest(S5_CASES, ref), coarsest(S5_CASES[:1], ref[:1])
+    if found_all is None or found_one is None:
+        return {"solve_ivp_speedup": None, "solve_ivp_s": ref_med,
+                "solve_ivp_note": f"no sample time in {LADDER} reaches RMS(sigma) within 1 % of solve_ivp"}
+    (h_all, err_all), (h_one, err_one) = found_all, found_one
     # pairs (reference, ours) timed back to back, so both see the same load
     pairs, ours_times = [], []
     for _ in range(repeats):
@@ -284,7 +287,7 @@ def main(argv=None) -> int:
     keys = ("raw_mujoco_steps_per_s", "single_run_steps_per_s", "controller_overhead_us_per_step",
             "batched_steps_per_s", "batch_size", "ratio_batched_to_raw", "solve_ivp_speedup", "rerun_overhead_fraction")
     for k in keys:
-        print(f"{k:34s} {res[k]:.4g}")
+        print(f"{k:34s} {res[k]:.4g}" if res[k] is not None else f"{k:34s} -")
     return 0
 
 

@@ -54,7 +54,8 @@ def effect_config(d: dict, name: str, law: str, quick: bool = False) -> cfgmod.T
 
 
 def _with_timestep(cfg, h: float):
-    ts = min(cfg.plant.timestep, h) if (h / cfg.plant.timestep) % 1 < 1e-9 else h
+    ratio = h / cfg.plant.timestep
+    ts = min(cfg.plant.timestep, h) if abs(ratio - round(ratio)) < 1e-9 else h
     return cfgmod.apply_overrides(cfg, [f"controller.sample_time={h}", f"plant.timestep={ts}"])
 
 
@@ -287,6 +288,8 @@ def _rig_prediction_items(d, quick):
         eps_star = rig_critical_eps(sign, pr["f_min_hz"])
         items.append(([sign], engine, pr["f_min_hz"], True, True))
         keys.append((name, "sign", None))
+        if eps_star is None:  # no -180 deg crossing above f_min: no cycle to predict or remove
+            continue
         sat = cfgmod.apply_overrides(cfg, ["controller.law=sat", f"controller.eps={pr['sat_fraction'] * eps_star}"])
         items.append(([sat], engine, pr["f_min_hz"], True, True))
         keys.append((name, "sat", None))
@@ -524,7 +527,8 @@ def _linear_cases(lin, res) -> list:
 
 def _feasibility(d, keys, res, rules) -> dict:
     cells = []
-    k = 5.0
+    # the k of the runs (the rule depends on it); the map's runs use the base config with [feasibility].set
+    k = cfgmod.apply_overrides(base_config(d, False), d["feasibility"].get("set", [])).controller.k
     for key_list, rows in zip(keys, res):
         for (law, rate, nd, tau), row in zip(key_list, rows):
             h = 1.0 / rate

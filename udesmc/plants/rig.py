@@ -103,7 +103,7 @@ class MujocoRig:
         self._io = [(d.qpos[self._qpos], d.qvel[self._qvel], d.ctrl, d.qfrc_applied) for d in self.datas]
         self._torque_per_volt = np.array([disturbance_torque_per_volt(p) for p in self.params])
         errors.choice("stepping", stepping, STEPPING)
-        constrained = bool(m.dof_frictionloss.any() or m.jnt_limited.any() or m.neq or m.ntendon
+        constrained = bool(m.dof_frictionloss.any() or m.jnt_limited.any() or m.neq or m.tendon_limited.any()
                            or (m.geom_contype | m.geom_conaffinity).any())
         if stepping == "auto":
             stepping = "rollout" if self.batch >= ROLLOUT_MIN_BATCH and not constrained else "loop"

@@ -125,11 +125,11 @@ class ModelOptions:
         choice("integrator", self.integrator, list(INTEGRATORS))
         choice("actuator", self.actuator, ACTUATORS)
         positive("coulomb_friction", self.coulomb_friction, allow_zero=True)
-        if len(self.lugre) != 5:
+        if np.ndim(self.lugre) != 1 or len(self.lugre) != 5:
             raise ConfigError(f"lugre = {self.lugre!r} is not allowed; allowed: 5 numbers (sigma0, sigma1, Fc, Fs, vs)")
         positive("lugre", self.lugre)
         if self.cogging is not None:
-            if len(self.cogging) != 3:
+            if np.ndim(self.cogging) != 1 or len(self.cogging) != 3:
                 raise ConfigError(f"cogging = {self.cogging!r} is not allowed; allowed: None or (amplitude, periods, phase)")
             finite("cogging", self.cogging)
         positive("actuator_delay", self.actuator_delay, allow_zero=True)

@@ -41,7 +41,7 @@ import mujoco
 import numpy as np
 from scipy import linalg, signal
 
-from udesmc.errors import out_folder
+from udesmc.errors import ConfigError, out_folder
 from udesmc.rig import analytic
 from udesmc.rig.builder import build_model, build_scene_spec, model_directory, spring_geometry
 from udesmc.rig.parameters import RigParameters
@@ -255,8 +255,15 @@ class ValidationResult:
 
 def run_validation(params: RigParameters | None = None, freqs_hz=FREQUENCIES_HZ,
                    timesteps=CONVERGENCE_TIMESTEPS) -> ValidationResult:
-    """Run every check and return the results (no files written)."""
+    """Run every check and return the results (no files written).
+
+    The model checked is ``models/rotflex/scene.xml``, which holds the paper set;
+    ``params`` must therefore be the paper set (None).
+    """
     p = params if params is not None else RigParameters.paper()
+    if p != RigParameters.paper():
+        raise ConfigError("params is not the paper set; allowed: None or RigParameters.paper() "
+                          "(the validated scene.xml holds the paper set)")
     model, model_path = load_validated_model()
     A_an, B_an = analytic.theta_alpha_model(p)
     A_mj, B_mj = linearize(model)
