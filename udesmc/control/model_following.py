@@ -124,7 +124,7 @@ class ModelFollowingController:
             np.broadcast_to(np.asarray(z_m0, dtype=float), (self.batch, 4)))
         self.z_m = self._z_m_next
 
-    def step(self, t: float, x: np.ndarray, w=None) -> np.ndarray:
+    def step(self, t: float, x: np.ndarray) -> np.ndarray:
         """Voltage u (N,) at sample time t from the measured state x (N, 4).
 
         ``z_m`` and ``r`` are the model state and reference at this sample.

@@ -164,7 +164,8 @@ class ControlSignals:
     ``sigma`` (eq. 5), ``sigma_star`` (eq. 21; equal to sigma on the
     conventional surface), ``u_eq`` (eq. 7/24), ``u_n`` (eq. 8/9/25/30/32),
     ``e_hat`` (the UDE estimate of e, -u_n of the UDE branch; 0 for laws without
-    a UDE) and ``branch`` (``BRANCH_INSIDE`` or ``BRANCH_OUTSIDE``).
+    a UDE) and ``branch`` (a bool array: True = ``BRANCH_OUTSIDE`` (1), False =
+    ``BRANCH_INSIDE`` (0); it casts to those codes).
     """
 
     sigma: np.ndarray
@@ -288,6 +289,9 @@ class SlidingModeController:
         """Switching gain rho(x, t), shape (N,)."""
         if self._rho_fn is None:
             return self._rho
+        if not np.all(np.isfinite(x)):
+            bad = int(np.argmax(~np.isfinite(x).all(axis=1)))
+            raise errors.SimulationDiverged(t, x[bad], where=f"x of run {bad} (rho(x, t) not evaluated)")
         r = np.broadcast_to(np.asarray(self._rho_fn(x, t), dtype=float), (self.batch,))
         if not np.all(np.isfinite(r) & (r > 0)):
             raise errors.ConfigError(f"rho(x, t) at t = {t!r} returned {r!r}; allowed: finite and > 0")

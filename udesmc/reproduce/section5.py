@@ -130,8 +130,33 @@ def run_batch(batch: Batch) -> BatchResult:
 
 
 # --------------------------------------------------------------------------- setup
+#: structure of the definition this runner implements (other values are read from the TOML)
+FIXED = {("table1", "law"): "sat", ("table2", "law"): "proposed", ("ablation", "law"): "proposed",
+         ("bounds", "law"): "proposed", ("fig3", "law"): "ude1",
+         ("table3", "runs"): {"sat": {"law": "sat"}, "ude1": {"law": "proposed", "ude_order": 1},
+                              "ude2": {"law": "proposed", "ude_order": 2}}}
+
+
+def _check_definition(d: dict) -> None:
+    """The runner reads the laws of each artifact from its own code: refuse a definition that says otherwise."""
+    for (sec, key), want in FIXED.items():
+        if d[sec].get(key) != want:
+            raise errors.ConfigError(f"section5.toml [{sec}] {key} = {d[sec].get(key)!r} is not supported; "
+                                     f"allowed: {want!r}")
+    # the bounds are measured on a Table 2 run
+    b, t2 = d["bounds"], d["table2"]
+    for key, ok, allowed in (("ude_order", b["ude_order"] == t2["ude_order"], t2["ude_order"]),
+                             ("eps", b["eps"] == t2["eps"], t2["eps"]),
+                             ("tau", b["tau"] in t2["tau"], t2["tau"]),
+                             ("disturbance", b["disturbance"] in t2["disturbances"], t2["disturbances"])):
+        if not ok:
+            raise errors.ConfigError(f"section5.toml [bounds] {key} = {b[key]!r} is not supported; "
+                                     f"allowed: that of a Table 2 run ({allowed!r})")
+
+
 def _setup(d: dict, quick: bool) -> dict:
     """The values every batch needs, with --quick applied; checked."""
+    _check_definition(d)
     plant, ctl, run = d["plant"], d["controller"], d["run"]
     q = d.get("quick", {}) if quick else {}
     s = {

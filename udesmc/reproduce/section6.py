@@ -16,7 +16,7 @@ from udesmc import __version__
 from udesmc.reproduce import definitions
 from udesmc.reproduce.output import ReportWriter, check_out_dir, short_json, figure, fmt, md_table
 from udesmc.testbed import config as cfgmod
-from udesmc.testbed.scenario import TAU_LAYER, boundary_layer_width, recording_series, run_scenarios, true_parameters
+from udesmc.testbed.scenario import CHATTER_WINDOW_START, HF_CUTOFF_HZ, TAU_LAYER, boundary_layer_width, recording_series, run_scenarios, true_parameters
 from udesmc.testbed.run import package_versions
 
 
@@ -82,9 +82,10 @@ def reproduce(out="results", quick: bool = False, workers: int = 2) -> list:
         "boundary_layer_rule": f"eps = rho * {TAU_LAYER} s * sb^2 (controller.eps = 0)",
         "design_model": base_cfg.controller.design_model + " (input gain 17622; eq. 47 prints 10007, ERRATA 2)",
         "analytic_plant": "eq. (41) with the true parameters, exact ZOH, no voltage limit (the paper's idealisation)",
-        "mujoco_plant": "models/rotflex, linear spring, RK4, +-10 V ctrlrange",
+        "mujoco_plant": (f"models/rotflex, {base_cfg.plant.spring} spring, {base_cfg.plant.integrator}, "
+                         f"+-{base_cfg.plant.voltage_limit:g} V ctrlrange"),
         "tracking_rms": "RMS over the whole run of z - z_m, z = T x from the true state",
-        "chatter_window_start_s": 2.0, "hf_cutoff_hz": 20.0,
+        "chatter_window_start_s": min(CHATTER_WINDOW_START, base_cfg.run.t_final / 2), "hf_cutoff_hz": HF_CUTOFF_HZ,
         "quick": quick, "versions": package_versions(),
     }
     result = {"assumptions": assumptions, "runs": runs, "claims": claims}
@@ -116,6 +117,10 @@ def _claims(d, runs, cfg) -> dict:
     return out
 
 
+def _figure_name(fig_no: int, tau: float) -> str:
+    return f"section6_fig{fig_no}_tau{tau * 1e3:g}ms.png"
+
+
 def _figures(writer, d, results):
     taus = d["runs"]["taus"]
     for fig_no, tau in zip((7, 8), taus):
@@ -136,7 +141,7 @@ def _figures(writer, d, results):
         ax[5].set_ylabel("sigma")
         ax[5].set_xlabel("t [s]")
         ax[0].set_title(f"Fig. {fig_no}: proposed law, tau = {tau * 1e3:g} ms")
-        writer.figure(f"section6_fig{fig_no}_tau{tau * 1e3:g}ms.png", fig)
+        writer.figure(_figure_name(fig_no, tau), fig)
 
 
 def _recording(out, results):
@@ -196,11 +201,12 @@ def _markdown(d, r, timing, elapsed, quick) -> str:
                   f"sat baseline in RMS(y - y_m): {100 * imp:.0f} % at tau = 1 ms and "
                   f"{100 * c['improvement_over_sat_x1_tau_coarse']:.0f} % at 10 ms (paper: {100 * lo:.0f}-{100 * hi:.0f} %"
                   f"{', within' if lo <= imp <= hi else ', outside'} that range at 1 ms)."]
-    mj, an = runs["mujoco/proposed/tau=0.001"], runs["analytic/proposed/tau=0.001"]
+    fine = min(d["runs"]["taus"])
+    mj, an = runs[f"mujoco/proposed/tau={fine:g}"], runs[f"analytic/proposed/tau={fine:g}"]
     gap = abs(mj["tracking_rms"]["x1"] - an["tracking_rms"]["x1"]) / an["tracking_rms"]["x1"]
     lines += ["", "## Physics gap", "",
               f"With the linear spring and ideal sensors the only difference between the two plants is the +-10 V "
-              f"amplifier limit (the analytic plant has none) and the physics integrator. At tau = 1 ms the RMS of "
+              f"amplifier limit (the analytic plant has none) and the physics integrator. At tau = {fine * 1e3:g} ms the RMS of "
               f"y - y_m differs by {100 * gap:.3g} %, and the MuJoCo run spends "
               f"{100 * mj['saturation_fraction']:.2f} % of the time in voltage saturation. The unmodelled-dynamics "
               "effects (sampling, delay, quantization, inductance, friction, nonlinear springs) are studied by "
@@ -211,7 +217,7 @@ def _markdown(d, r, timing, elapsed, quick) -> str:
               "- r(t), the sliding vector, rho, eps, alpha and the meaning of \"40 % uncertainty\" are not given; "
               "our choices are listed below and in docs/assumptions.md.",
               "- Eq. (47)'s input gain 10007 is a misprint (17622 from the parameters, ERRATA 2); the design model uses 17622.",
-              "", "## Figures", "", "![Fig. 7](section6_fig7_tau10ms.png)", "", "![Fig. 8](section6_fig8_tau1ms.png)", "",
+              "", "## Figures", ""] + [f"![Fig. {n}]({_figure_name(n, tau)})\n" for n, tau in zip((7, 8), d["runs"]["taus"])] + [
               "The MuJoCo runs are also in `section6.rrd` side by side (`rerun section6.rrd`).", "",
               "## Assumptions (values used)", "",
               md_table(["parameter", "value"], [[k, f"`{short_json(v, 200)}`"] for k, v in a.items() if k != "versions"]), "",

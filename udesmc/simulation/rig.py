@@ -111,8 +111,9 @@ def simulate_rig(plant, controller, sensors: Sensors, disturbance, t_final: floa
                 u = pending[(k + 1) % (delay_samples + 1)]
             plant.advance(u, d_phys[k - k0])  # one control period: substeps physics steps
         plant.state(x_true)
-        if not (np.all(np.isfinite(x_true)) and np.max(np.abs(x_true)) < DIVERGENCE_LIMIT) or plant.warnings():
-            _raise_diverged(xta, k0, x_true, min(k1, samples - 1) * h, h, plant.warnings())
+        warnings = plant.warnings()
+        if not (np.all(np.isfinite(x_true)) and np.max(np.abs(x_true)) < DIVERGENCE_LIMIT) or warnings:
+            _raise_diverged(xta, k0, x_true, min(k1, samples - 1) * h, h, warnings)
         if progress is not None:
             progress(k1 / samples)
     T = analytic.phase_variable_transform(nominal)

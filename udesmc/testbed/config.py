@@ -100,7 +100,8 @@ class ControllerSettings:
         UDE's proportional term (1/tau) sigma/(s b) alone equals rho, and the
         sat law's in-layer gain equals the UDE's proportional gain at 1 ms.
     rho : switching gain, V (default 5 = 1.5 x 2 V/(1 - 0.4), the rule of Sec. 5).
-    alpha : modified-surface decay rate, 1/s (default = k).
+    alpha : modified-surface decay rate, 1/s (default 5, equal to the default k: see
+        docs/assumptions.md; it does not follow a changed k).
     ude_order : 1 (eq. 32) or 2 (eq. 26 filter inside the layer).
     gate_variable, integrator_policy : the open choices of eq. (32).
     sliding_poles : poles of the sliding dynamics (default triple -10 rad/s:

@@ -77,7 +77,11 @@ def boundary_layer_width(config: TestbedConfig, sb: float) -> float:
     return c.eps if c.eps > 0 else c.rho * TAU_LAYER * sb * sb
 
 
-def reference_signal(config: TestbedConfig, batch: int):
+#: fewest controller samples a run must have (the chatter window, its second half, needs 16 for Welch)
+MIN_SAMPLES = 32
+
+
+def reference_signal(config: TestbedConfig):
     """r(t) as a callable returning a float (the same reference for every run of the batch)."""
     r = config.reference
     a, w = float(r.amplitude), float(r.frequency_rad_s)
@@ -145,6 +149,10 @@ def build(configs: list[TestbedConfig], engine: str | None = None, stepping: str
     des = design(cfg)
     c = cfg.controller
     errors.integer_multiple("controller.sample_time", c.sample_time, cfg.plant.timestep, "plant.timestep")
+    if round(cfg.run.t_final / c.sample_time) + 1 < MIN_SAMPLES:
+        raise errors.ConfigError(f"run.t_final = {cfg.run.t_final!r} is too short; allowed: at least "
+                                 f"{MIN_SAMPLES - 1} controller samples ({(MIN_SAMPLES - 1) * c.sample_time:g} s)")
+    options = model_options(cfg)  # checked for every engine, used by MuJoCo
     ctrl_cfg = ControllerConfig(
         law=c.law, k=np.array([x.controller.k for x in configs]),
         filter_time_constant=np.array([x.controller.tau for x in configs]),
@@ -155,11 +163,11 @@ def build(configs: list[TestbedConfig], engine: str | None = None, stepping: str
         integrator_policy=tuple(x.controller.integrator_policy for x in configs),
         sample_time=c.sample_time)
     controller = ModelFollowingController(ctrl_cfg, des.A, des.B, des.s, des.T, des.A_m, des.B_m,
-                                          reference_signal(cfg, N), batch=N)
+                                          reference_signal(cfg), batch=N)
     true = [true_parameters(x) for x in configs]
     engine = engine or cfg.plant.engine
     if engine == "mujoco":
-        plant = MujocoRig(true, model_options(cfg), stepping=stepping)
+        plant = MujocoRig(true, options, stepping=stepping)
     else:
         plant = AnalyticRig(true, cfg.plant.timestep, cfg.plant.voltage_limit or None)
     sensors = Sensors(cfg.sensors, c.sample_time, N)
