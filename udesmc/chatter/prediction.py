@@ -62,6 +62,27 @@ def saturation_df(amplitude, c: float, phi: float):
 
 
 # ------------------------------------------------------------- loop frequency response
+def _closed_loop(M, g_in, s, A_nominal, b_nominal, k: float):
+    """close(p, L) = s g/(1 - K g) with g = (p I - M)^-1 g_in L, K = -(s A_n + k s)/(s b_n).
+
+    The equivalent control of eq. (7) closes the loop through the same actuator
+    factor L (Sherman-Morrison); M, g_in are the continuous (A, b) with p = j w,
+    or the sampled (Phi, Gamma) with p = e^{j theta}. Evaluated modally.
+    """
+    s, A_n, b_n = np.asarray(s, float), np.asarray(A_nominal, float), np.asarray(b_nominal, float)
+    K = -(s @ A_n + k * s) / float(s @ b_n)
+    lam, V = np.linalg.eig(np.asarray(M, float))
+    Vinv_g = np.linalg.solve(V, np.asarray(g_in, float))
+    sV, KV = s @ V, K @ V
+
+    def close(p, L):
+        res = Vinv_g[None, :] / (p[:, None] - lam[None, :])  # modal (p I - M)^-1 g_in
+        sg, Kg = (res @ sV) * L, (res @ KV) * L
+        return sg / (1.0 - Kg)
+
+    return close
+
+
 def sliding_loop_response(A_true, b_true, s, A_nominal, b_nominal, k: float,
                           lag: float = 0.0, delay: float = 0.0) -> Response:
     """W(j omega) from u_n to sigma = s x for the SMC loop with unmodelled lag and delay.
@@ -72,21 +93,13 @@ def sliding_loop_response(A_true, b_true, s, A_nominal, b_nominal, k: float,
     b_true L(j w), L the lag and delay, W = s g/(1 - K g) (Sherman-Morrison).
     With lag = delay = 0 and an exact model, W = s b/(j w + k).
     """
-    A_t, b_t = np.asarray(A_true, float), np.asarray(b_true, float)
-    s, A_n, b_n = np.asarray(s, float), np.asarray(A_nominal, float), np.asarray(b_nominal, float)
+    A_t = np.asarray(A_true, float)
     n = A_t.shape[0]
-    K = -(s @ A_n + k * s) / float(s @ b_n)
-    lam, V = np.linalg.eig(A_t)
-    Vinv_b = np.linalg.solve(V, b_t)
-    sV, KV = s @ V, K @ V
+    close = _closed_loop(A_t, b_true, s, A_nominal, b_nominal, k)
 
     def W(omega):
         w = np.atleast_1d(np.asarray(omega, dtype=float))
-        L = np.exp(-1j * w * delay) / (1j * w * lag + 1.0)
-        res = Vinv_b[None, :] / (1j * w[:, None] - lam[None, :])  # modal (jwI - A)^-1 b
-        sg = (res @ sV) * L
-        Kg = (res @ KV) * L
-        out = sg / (1.0 - Kg)
+        out = close(1j * w, np.exp(-1j * w * delay) / (1j * w * lag + 1.0))
         return out if np.ndim(omega) else out[0]
 
     W.order = n
@@ -291,19 +304,11 @@ def sampled_loop_response(A_true, b_true, s, A_nominal, b_nominal, k: float, h: 
     W_d = s g/(1 - K g). This is the loop the testbed runs (no h/2 approximation).
     """
     Phi, Gam = zoh_discretize(A_true, b_true, h)
-    s, A_n, b_n = np.asarray(s, float), np.asarray(A_nominal, float), np.asarray(b_nominal, float)
-    K = -(s @ A_n + k * s) / float(s @ b_n)
-    lam, V = np.linalg.eig(Phi)
-    Vinv_g = np.linalg.solve(V, Gam)
-    sV, KV = s @ V, K @ V
+    close = _closed_loop(Phi, Gam, s, A_nominal, b_nominal, k)
 
     def Wd(theta):
-        th = np.atleast_1d(np.asarray(theta, dtype=float))
-        z = np.exp(1j * th)
-        res = Vinv_g[None, :] / (z[:, None] - lam[None, :])
-        L = z ** (-float(delay_samples))
-        sg, Kg = (res @ sV) * L, (res @ KV) * L
-        out = sg / (1.0 - Kg)
+        z = np.exp(1j * np.atleast_1d(np.asarray(theta, dtype=float)))
+        out = close(z, z ** (-float(delay_samples)))
         return out if np.ndim(theta) else out[0]
 
     Wd.sample_time = h
