@@ -117,17 +117,19 @@ def _controller(law="sat", batch=3, reference=0.5, variant="unity_dc"):
 
 
 def _spy(ctrl):
-    """Record the (e, s w) the model-following layer hands to the SMC (it passes the
-    known drift already projected on s, as ``sigma_drift``)."""
+    """Record the (e, s w) the model-following layer hands to the SMC: its input map applied to
+    the input vector v_in = [x, z_m, r] of each step (e = v_in E, s w = v_in drift)."""
     calls = []
-    inner = ctrl.smc.step
+    inner = ctrl.smc.advance
+    imap = ctrl.smc.inputs
 
-    def step(t, err, w=None, sigma_drift=None):
-        assert w is None, "the model-following layer passes s w, not w"
-        calls.append((np.array(err), np.array(sigma_drift)))
-        return inner(t, err, sigma_drift=sigma_drift)
+    def advance(t, sigma_drift=None):
+        assert sigma_drift is None, "the model-following layer passes its drift through the input map"
+        v_in = ctrl.smc.v[:, ctrl.smc._cols["in"]].copy()
+        calls.append((v_in @ imap.error, v_in @ imap.drift))
+        return inner(t)
 
-    ctrl.smc.step = step
+    ctrl.smc.advance = advance
     return calls
 
 

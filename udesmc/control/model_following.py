@@ -25,10 +25,10 @@ import numpy as np
 
 from udesmc import errors
 from udesmc.control.protocol import ControllerContext
-from udesmc.control.smc import ControllerConfig, SlidingModeController
+from udesmc.control.smc import ControllerConfig, InputMap, SlidingModeController
+from udesmc.lti import zoh
 from udesmc.rig import analytic
 from udesmc.rig.parameters import RigParameters
-from udesmc.signals import ReferenceModel
 
 #: the layer-width rule's reference time constant, s: eps = 0 means rho TAU_LAYER (s b)^2
 TAU_LAYER = 1e-3
@@ -113,26 +113,32 @@ class ModelFollowingController:
 
     Notes
     -----
-    The controller runs its own copy of the reference model
-    (:class:`~udesmc.signals.ReferenceModel`, exact ZOH on r at the sample time);
-    the same product gives the known drift of sigma, s w. :attr:`signals` holds
-    the SMC's signals; :attr:`z_m` and :attr:`r` the model state and the reference
-    at the current sample.
+    The controller runs its own copy of the reference model (exact ZOH on r at
+    the sample time, :func:`udesmc.lti.zoh`). Its input to the sliding-mode
+    law is v_in = [x, z_m, r]: the error e = T x - z_m, the known drift
+    s w = s (A - A_m) z_m - s B_m r and the next model state
+    z_m' = Ad z_m + Bd r are all linear in v_in, so they come out of the law's
+    one product per step (:class:`~udesmc.control.smc.InputMap`).
+    :attr:`signals` holds the SMC's signals; :attr:`z_m` and :attr:`r` the model
+    state and the reference at the current sample.
     """
 
     def __init__(self, config: ControllerConfig, A, B, s, T, A_m, B_m, reference, batch: int = 1):
-        self.smc = SlidingModeController(config, A, B, s, batch=batch)
-        self.config, self.batch = config, self.smc.batch
-        self.sample_time = self.smc.sample_time
-        self.A = self.smc.A
+        A = errors.shape("A", A, (4, 4))
         self.T = errors.shape("T", T, (4, 4))
         self.A_m = errors.shape("A_m", A_m, (4, 4))
         self.B_m = errors.shape("B_m", B_m, (4,))
-        s_vec = self.smc.s
-        # the model's output s w = s (A - A_m) z_m - s B_m r comes out of the model's own product
-        self.model = ReferenceModel(self.A_m, self.B_m, reference, config.sample_time, self.batch,
-                                    outputs=(((self.A - self.A_m).T @ s_vec)[None, :], [-(s_vec @ self.B_m)]))
-        self._TT = self.T.T.copy()
+        s_vec = errors.shape("s", s, (4,))
+        ad, bd = zoh(self.A_m, self.B_m, config.sample_time)
+        error = np.vstack([self.T.T, -np.eye(4), np.zeros((1, 4))])                   # e = T x - z_m
+        drift = np.concatenate([np.zeros(4), (A - self.A_m).T @ s_vec, [-(s_vec @ self.B_m)]])  # s w
+        extra = np.vstack([np.zeros((4, 4)), ad.T, bd[None, :]])                       # z_m at the next sample
+        self.smc = SlidingModeController(config, A, B, s, batch=batch, inputs=InputMap(error, drift, extra))
+        self.config, self.batch = config, self.smc.batch
+        self.sample_time = self.smc.sample_time
+        self.A = self.smc.A
+        self.reference = reference
+        self._extra = self.smc._cols["extra"]
         self.reset()
 
     @property
@@ -147,17 +153,18 @@ class ModelFollowingController:
     @property
     def z_m(self) -> np.ndarray:
         """The reference model's state at the current sample (N, 4)."""
-        return self.model.z_m
+        return self.smc.v[:, 4:8]
 
     @property
     def r(self) -> np.ndarray:
         """The reference at the current sample (N,)."""
-        return self.model.r
+        return self.smc.v[:, 8]
 
     def reset(self, z_m0=None) -> None:
         """Reset the SMC and the reference model (z_m(0) = 0 by default, as in Sec. 6)."""
         self.smc.reset()
-        self.model.reset(z_m0)
+        self._z_m_next = np.zeros((self.batch, 4)) if z_m0 is None else np.array(
+            np.broadcast_to(np.asarray(z_m0, dtype=float), (self.batch, 4)))
 
     def step(self, t: float, x: np.ndarray) -> np.ndarray:
         """Voltage u (N,) at sample time t from the measured state x (N, 4).
@@ -165,10 +172,13 @@ class ModelFollowingController:
         ``z_m`` and ``r`` are the model state and reference at this sample.
         The model is advanced exactly over the sample with this r held (ZOH).
         """
-        z_m = self.model.step(t)
-        err = x @ self._TT       # z = T x
-        err -= z_m               # e = z - z_m
-        return self.smc.step(t, err, sigma_drift=self.model.extra[:, 0])
+        v = self.smc.v
+        v[:, :4] = x
+        v[:, 4:8] = self._z_m_next
+        v[:, 8] = self.reference(t)
+        u = self.smc.advance(t)
+        self._z_m_next = self.smc.out[:, self._extra]
+        return u
 
 
 class ModelFollowingSMC:

@@ -35,6 +35,7 @@ The two choices eq. (32) leaves open are named options:
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -43,7 +44,6 @@ import numpy as np
 from udesmc import errors
 from udesmc.control.integrators import RULES as INTEGRATOR_RULES
 from udesmc.control.integrators import IntegratorChain
-from udesmc.control.surface import initial_term
 
 LAWS = ("sign", "sat", "ude1", "ude2", "proposed")
 SURFACES = ("conventional", "modified")
@@ -179,16 +179,26 @@ class SlidingModeController:
         Sliding vector, sigma = s x (eq. 5); s b must be non-zero.
     batch : int
         N, the number of independent loops advanced together.
+    inputs : InputMap, optional
+        How the controller's input vector v_in maps to the law's state and
+        drift (default: v_in = x, no drift). The model-following form passes
+        its measured state, reference-model state and reference this way.
 
     Notes
     -----
-    Call :meth:`reset` before a run; the first :meth:`step` after it records
-    sigma(0) and t0. :meth:`step` must be called once per sample time.
-    :attr:`signals` maps the names of ``SIGNALS`` to the (N,) values of the
-    last step; the arrays are rebound (not overwritten) by every step.
+    Everything the laws compute is linear in v = [v_in, d, xi] (d = sigma(0)
+    e^{-alpha (t - t0)} on the modified surface, xi the UDE integrator state)
+    except the switching terms, so one precomputed matrix product per step
+    gives sigma, sigma*, u_eq, the UDE estimate, the next integrator state and
+    the input map's extra outputs (:meth:`_product`); the laws then apply
+    sign, sat and the layer test of eq. (32) elementwise. Call :meth:`reset`
+    before a run; the first :meth:`step` after it records sigma(0) and t0.
+    :meth:`step` must be called once per sample time. :attr:`signals` maps the
+    names of ``SIGNALS`` to the (N,) values of the last step; the arrays are
+    rebound (not overwritten) by every step.
     """
 
-    def __init__(self, config: ControllerConfig, A, b, s, batch: int = 1):
+    def __init__(self, config: ControllerConfig, A, b, s, batch: int = 1, *, inputs: "InputMap | None" = None):
         self.config = config
         A = np.asarray(A, dtype=float)
         n = A.shape[0] if A.ndim == 2 else -1
@@ -230,6 +240,7 @@ class SlidingModeController:
         self.gate_star = gates == "sigma_star"
         self._all_gate_star = bool(self.gate_star.all())
         self.policy_integrate = policies == "integrate"
+        self._all_integrate = bool(self.policy_integrate.all())
         self.policy_reset = policies == "reset"
         self.policy_bumpless = policies == "bumpless"
         orders = per_element_option("ude_order", c.filter_order).astype(int)
@@ -242,34 +253,85 @@ class SlidingModeController:
             self.coef = np.stack([np.where(first, 1.0 / tau, 2.0 / tau),
                                   np.where(first, k / tau, (2.0 * tau * k + 1.0) / tau**2),
                                   np.where(first, 0.0, k / tau**2)], axis=1)[:, : order + 1]
-        else:
-            self.coef = None
-        if order:
             g_sig, g_state = self.chain.output_gains(self.coef[:, 1:])
             #: u_ude = -(ude_gain_sigma sigma* + ude_gain_state . xi), eq. (25)/(30) folded
             self.ude_gain_sigma = (self.coef[:, 0] + g_sig) / self.sb
             self.ude_gain_state = g_state / self.sb
-        self._k_sb = self.k / self.sb
-        self._s_sA = np.stack([self.s, self.sA], axis=1)
+        else:
+            self.coef = None
+        self.order = order
+        self.inputs = inputs if inputs is not None else InputMap.identity(n)
+        if self.inputs.error.shape[1] != n:
+            raise errors.ConfigError(f"inputs.error has shape {self.inputs.error.shape}; allowed: (n_in, {n})")
+        self._build_product()
         #: alpha as a float when it is the same for every element (cheaper exp), else None
         self._alpha_uniform = float(self.alpha[0]) if np.all(self.alpha == self.alpha[0]) else None
         self.sample_time = float(c.sample_time)
         self.signals = {name: np.zeros(self.batch, dtype=bool if name == "branch" else float) for name in SIGNALS}
         self.u = np.zeros(self.batch)
         self._zeros = np.zeros(self.batch)
+        self._all_false = np.zeros(self.batch, dtype=bool)  # constants: never written in place
+        self._all_true = np.ones(self.batch, dtype=bool)
         self.reset()
+
+    # --------------------------------------------------------------- product
+    def _build_product(self) -> None:
+        """M of out = v @ M, v = [v_in | d | xi]; columns [sigma, sigma*, u_eq, e_lin, xi_next, extra]."""
+        N, o, sb = self.batch, self.order, self.sb
+        E, drift, extra = self.inputs.error, self.inputs.drift, self.inputs.extra
+        n_in, m = E.shape[0], extra.shape[1]
+        Es = E @ self.s                      # sigma = v_in . Es
+        EsA = E @ self.sA + drift            # s A e + s w = v_in . EsA
+        nv, nout = n_in + 1 + o, 4 + o + m
+        self._cols = {"in": slice(0, n_in), "d": n_in, "xi": slice(n_in + 1, n_in + 1 + o),
+                      "xi_next": slice(4, 4 + o), "extra": slice(4 + o, 4 + o + m)}
+        M = np.zeros((N, nv, nout))
+        M[:, :n_in, 0] = Es
+        M[:, :n_in, 1] = Es
+        M[:, n_in, 1] = -1.0                 # sigma* = sigma - d (eq. 21); d = 0 on the conventional surface
+        # u_eq = -(sb)^-1 (s A e + s w + alpha d + k sigma*) (eq. 7, 24, 31)
+        M[:, :n_in, 2] = -(EsA[None, :] + self.k[:, None] * Es[None, :]) / sb
+        M[:, n_in, 2] = -(self.alpha - self.k) / sb
+        if o:
+            gs, gx = self.ude_gain_sigma, self.ude_gain_state
+            ad, bd = self.chain.ad, self.chain.bd
+            M[:, :n_in, 3] = gs[:, None] * Es[None, :]        # UDE estimate, eq. (25)/(30)
+            M[:, n_in, 3] = -gs
+            M[:, n_in + 1:, 3] = gx
+            M[:, :n_in, 4:4 + o] = Es[:, None] * bd[None, :]  # xi_next = Ad xi + Bd sigma*
+            M[:, n_in, 4:4 + o] = -bd
+            M[:, n_in + 1:, 4:4 + o] = ad.T
+        if m:
+            M[:, :n_in, 4 + o:] = extra
+        self._shared = bool(np.all(M == M[:1]))
+        self._M = M[0] if self._shared else M
+
+    def _product(self) -> np.ndarray:
+        v = self.v
+        return v @ self._M if self._shared else np.matmul(v[:, None, :], self._M)[:, 0, :]
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
         """Forget sigma(0), t0 and the integrator states."""
+        if getattr(self, "v", None) is None:
+            #: the product's input [v_in | d | xi] (N, n_in + 1 + order); callers may write v_in in place
+            self.v = np.zeros((self.batch, self._cols["d"] + 1 + self.order))
+        else:
+            self.v[:] = 0.0
         self.sigma0 = np.zeros(self.batch)
         self._sigma0_modified = np.zeros(self.batch)
         self.t0 = None
         self._inside_prev = np.ones(self.batch, dtype=bool)
         self._all_inside_prev = True
         self._u_n_prev = np.zeros(self.batch)
-        if self.chain is not None:
-            self.chain.reset()
+        self._fresh = np.ones(self.batch, dtype=bool)  # integrals restart at the next sample
+        self._any_fresh = self.order > 0
+        self.out = None
+
+    @property
+    def xi(self) -> np.ndarray:
+        """The UDE integrator state (N, order) (zero columns without a UDE)."""
+        return self.v[:, self._cols["xi"]]
 
     def rho(self, x: np.ndarray, t: float) -> np.ndarray:
         """Switching gain rho(x, t), shape (N,)."""
@@ -283,89 +345,128 @@ class SlidingModeController:
             raise errors.ConfigError(f"rho(x, t) at t = {t!r} returned {r!r}; allowed: finite and > 0")
         return r
 
+    def _rho_now(self, t: float) -> np.ndarray:
+        if self._rho_fn is None:
+            return self._rho
+        return self.rho(self.v[:, self._cols["in"]] @ self.inputs.error, t)
+
     # ------------------------------------------------------------------- step
-    def _ude_estimate(self, sig: np.ndarray) -> np.ndarray:
-        """UDE estimate e_hat = -u_n of eq. (25) or (30) from sigma* and the integrator state."""
-        self.chain.prepare(sig)
-        state, gain = self.chain.state, self.ude_gain_state
-        acc = self.ude_gain_sigma * sig
-        acc += state[:, 0] * gain[:, 0]
-        if state.shape[1] == 2:
-            acc += state[:, 1] * gain[:, 1]
-        return acc
-
-    def _bumpless_target(self, sig: np.ndarray) -> np.ndarray:
-        """Integrals [I1, (0)] for which the UDE branch equals the previous u_n."""
-        target = np.zeros((self.batch, self.chain.order))
-        target[:, 0] = (-self.sb * self._u_n_prev - self.coef[:, 0] * sig) / self.coef[:, 1]
-        return target
-
     def step(self, t: float, x: np.ndarray, w: np.ndarray | None = None,
              sigma_drift: np.ndarray | None = None) -> np.ndarray:
-        """Control at sample time t for states x (N, n); returns u (N,).
+        """Control at sample time t for the input x (N, n_in) (the state, by default); returns u (N,).
 
-        ``w`` (N, n) is the known exogenous drift (None: zero); a caller that
+        ``w`` (N, n) is a known exogenous drift (None: zero); a caller that
         has s w already may pass it as ``sigma_drift`` (N,) instead. The
         signals of this step are in :attr:`signals`.
         """
-        c, sig = self.config, self.signals
-        proj = x @ self._s_sA          # [sigma = s x (eq. 5), s A x] in one product
-        sigma, known = proj[:, 0], proj[:, 1]
+        self.v[:, self._cols["in"]] = x
+        if w is None and sigma_drift is None:
+            return self.advance(t)
+        drift = (w @ self.s if w is not None else 0.0) + (sigma_drift if sigma_drift is not None else 0.0)
+        return self.advance(t, drift)
+
+    def advance(self, t: float, sigma_drift=None) -> np.ndarray:
+        """The step for the input already written into ``v[:, :n_in]`` (see :meth:`step`)."""
+        v, cols = self.v, self._cols
         if self.t0 is None:
             self.t0 = float(t)
-            self.sigma0[:] = sigma
-            self._sigma0_modified = self.modified * sigma
-        tr = t - self.t0
-        if w is not None:
-            known += w @ self.s
-        if sigma_drift is not None:
-            known += sigma_drift
+            self.sigma0 = v[:, cols["in"]] @ (self.inputs.error @ self.s)
+            self._sigma0_modified = self.modified * self.sigma0
         if self._any_modified:
-            decay = initial_term(self._sigma0_modified, self._alpha_uniform or self.alpha, tr)
-            sig_s = sigma - decay            # eq. (21)
-            known += (self._alpha_uniform or self.alpha) * decay  # eq. (22), (24)
-        else:
-            sig_s = sigma
-        known /= self.sb
-        u_eq = -(known + self._k_sb * sig_s)  # eq. (7), (24), (31)
-
-        law = c.law
-        e_hat = 0.0
+            a = self._alpha_uniform
+            if a is not None and self.batch == 1:
+                v[0, cols["d"]] = self._sigma0_modified[0] * math.exp(-a * (t - self.t0))
+            else:
+                v[:, cols["d"]] = self._sigma0_modified * np.exp(-(a if a is not None else self.alpha) * (t - self.t0))
+        out = self._product()
+        if sigma_drift is not None:
+            out[:, 2] -= sigma_drift / self.sb
+        sigma, sig_s, u_eq = out[:, 0], out[:, 1], out[:, 2]
+        law = self.config.law
         if law == "sign":
-            u_n = -self.rho(x, t) * np.sign(sig_s * self.sb)
-            inside = np.zeros(self.batch, dtype=bool)
+            u_n = -self._rho_now(t) * np.sign(sig_s * self.sb)
+            inside = self._all_false
         elif law == "sat":
             z = sig_s * self.sb / self.eps
-            u_n = -self.rho(x, t) * np.minimum(np.maximum(z, -1.0), 1.0)  # sat(z); np.clip's wrapper costs 2x
+            u_n = -self._rho_now(t) * np.minimum(np.maximum(z, -1.0), 1.0)  # sat(z); np.clip's wrapper costs 2x
             inside = np.abs(z) <= 1.0
         elif law in ("ude1", "ude2"):
-            e_hat = self._ude_estimate(sig_s)
-            u_n = -e_hat
-            self.chain.advance(sig_s)
-            inside = np.ones(self.batch, dtype=bool)
+            if self._any_fresh:
+                out = self._restart(out, self._fresh, None, sigma_drift)
+            u_n = -out[:, 3]
+            v[:, cols["xi"]] = out[:, cols["xi_next"]]
+            inside = self._all_true
         else:  # proposed, eq. (31)-(32)
             g = sig_s if self._all_gate_star else np.where(self.gate_star, sig_s, sigma)
             gsb = g * self.sb
             inside = np.abs(gsb) <= self.eps
             all_inside = bool(inside[0]) if self.batch == 1 else bool(inside.all())
+            restart = self._fresh if self._any_fresh else None
+            bump = None
             if not (all_inside and self._all_inside_prev):
                 entry = inside & ~self._inside_prev
-                self.chain.reset(entry & self.policy_reset)
+                entered = entry & self.policy_reset
+                if entered.any():
+                    restart = entered if restart is None else restart | entered
                 bump = entry & self.policy_bumpless
-                if bump.any():
-                    self.chain.set_output(self._bumpless_target(sig_s), sig_s, bump)
-            e_hat = self._ude_estimate(sig_s)
-            u_ude = -e_hat
-            u_n = u_ude if all_inside else np.where(inside, u_ude, -self.rho(x, t) * np.sign(gsb))
-            self.chain.advance(sig_s, None if all_inside else inside | self.policy_integrate)
+                if not bump.any():
+                    bump = None
+            if restart is not None or bump is not None:
+                out = self._restart(out, restart if restart is not None else self._all_false, bump, sigma_drift)
+            u_ude = -out[:, 3]
+            u_n = u_ude if all_inside else np.where(inside, u_ude, -self._rho_now(t) * np.sign(gsb))
+            if all_inside or self._all_integrate:
+                v[:, cols["xi"]] = out[:, cols["xi_next"]]
+            else:
+                hold = ~(inside | self.policy_integrate)
+                v[:, cols["xi"]] = np.where(hold[:, None], v[:, cols["xi"]], out[:, cols["xi_next"]])
             self._all_inside_prev = all_inside
-
         u = u_eq + u_n
         self._inside_prev = inside
         self._u_n_prev = u_n
+        self.out = out
         # the signals are rebound, not copied: they are fresh arrays every step
-        sig["sigma"], sig["sigma_star"], sig["u_eq"], sig["u_n"] = sigma, sig_s, u_eq, u_n
-        sig["e_hat"] = e_hat if not isinstance(e_hat, float) else self._zeros
+        sig = self.signals
+        sig["sigma"], sig["sigma_star"], sig["u_eq"], sig["u_n"] = out[:, 0], out[:, 1], out[:, 2], u_n
+        sig["e_hat"] = out[:, 3] if self.order else self._zeros
         sig["branch"] = ~inside  # BRANCH_OUTSIDE = 1 where outside
         self.u = u
-        return self.u
+        return u
+
+    def _restart(self, out, restart, bump, sigma_drift):
+        """Set the integrals where ``restart`` (to zero) and ``bump`` (bumpless: u_n continuous
+        across the layer edge, I2 zeroed) at this sample, and redo the product."""
+        xi, sig = self.v[:, self._cols["xi"]], out[:, 1]
+        chain = self.chain
+        target = np.zeros((self.batch, self.order))
+        mask = restart.copy()
+        if bump is not None:
+            target[:, 0] = np.where(bump, (-self.sb * self._u_n_prev - self.coef[:, 0] * sig) / self.coef[:, 1], 0.0)
+            mask |= bump
+        want = (target - sig[:, None] * chain.dd) @ chain._cd_inv.T
+        xi[mask] = want[mask]  # xi is a view into v
+        self._fresh[:] = False
+        self._any_fresh = False
+        out = self._product()
+        if sigma_drift is not None:
+            out[:, 2] -= sigma_drift / self.sb
+        return out
+
+
+@dataclass(frozen=True)
+class InputMap:
+    """How a controller's input vector v_in (N, n_in) feeds the sliding-mode law.
+
+    ``error`` (n_in, n): the law's state e = v_in @ error; ``drift`` (n_in,):
+    the known drift of sigma, s w = v_in @ drift; ``extra`` (n_in, m): further
+    linear outputs v_in @ extra computed in the same product (the next
+    reference-model state of the model-following form).
+    """
+
+    error: np.ndarray
+    drift: np.ndarray
+    extra: np.ndarray
+
+    @classmethod
+    def identity(cls, n: int) -> "InputMap":
+        return cls(np.eye(n), np.zeros(n), np.zeros((n, 0)))
