@@ -9,6 +9,9 @@ Three coordinate systems:
 * the phase-variable form ``z = [y, y', y'', y''']`` of eq. (46)-(47):
   :func:`phase_variable_model`, with ``z = T x`` (:func:`phase_variable_transform`).
 
+:func:`state_space` returns the theta-alpha or the phase-variable model as a
+python-control ``StateSpace`` with named signals (optional extra ``udesmc[control]``).
+
 No mujoco import here: this is the reference the MuJoCo plant is checked against.
 """
 
@@ -24,6 +27,12 @@ from udesmc.rig.parameters import RigParameters
 
 STATE = ("theta", "alpha", "theta_dot", "alpha_dot")
 """Names of the theta-alpha state, in order (rad, rad, rad/s, rad/s)."""
+
+PHASE_STATE = ("y", "y_dot", "y_ddot", "y_dddot")
+"""Names of the phase-variable state z = [y, y', y'', y'''] (rad, rad/s, rad/s^2, rad/s^3)."""
+
+COORDINATES = ("theta_alpha", "phase")
+"""The coordinates :func:`state_space` offers."""
 
 PRINTED_PHASE_VARIABLE_A_ROW = (0.0, -10007.0, -837.0, -28.0)
 PRINTED_PHASE_VARIABLE_GAIN = 10007.0
@@ -51,7 +60,7 @@ def theta_alpha_model(params: RigParameters | None = None) -> tuple[np.ndarray, 
 
     theta'' = (K_stiff/J_eq) alpha - F1 theta' + F2 V;
     alpha'' = -K_stiff (J_eq + J_arm)/(J_eq J_arm) alpha + F1 theta' - F2 V
-    (with F2 from ERRATA 2). Built as ``M^-1`` times the generalized forces
+    (with F2 from paper-errata item 2). Built as ``M^-1`` times the generalized forces
     [motor torque - (B_eq + back-EMF damping) theta', -K_stiff alpha - B_arm alpha'],
     so a non-zero ``link_damping`` (0 in both sets) is included consistently.
     """
@@ -72,9 +81,9 @@ def paper_coordinates_model(params: RigParameters | None = None) -> tuple[np.nda
     """Return (A, B) of eq. (44)-(45), state ``[y, y', theta, theta']``.
 
     Row 2 is y'' = (K_stiff/J_eq) F3 (y - theta) with F3 = -J_eq/J_arm
-    (ERRATA 4), row 4 is theta'' = (K_stiff/J_eq)(y - theta) - F1 theta' + F2 V
+    (paper-errata item 4), row 4 is theta'' = (K_stiff/J_eq)(y - theta) - F1 theta' + F2 V
     from eq. (44); eq. (45) prints row 4 with an extra F3, which contradicts
-    eq. (44) (ERRATA 3). Requires ``link_damping == 0`` (the paper's model).
+    eq. (44) (paper-errata item 3). Requires ``link_damping == 0`` (the paper's model).
     """
     p = _p(params)
     k_eq = p.spring_stiffness / p.servo_inertia
@@ -96,7 +105,7 @@ def phase_variable_transform(params: RigParameters | None = None) -> np.ndarray:
 
     T is the observability matrix of (A, C) with C = [1, 1, 0, 0]: rows
     C, CA, CA^2, CA^3. With B_arm = 0 it is, since J_arm y'' = -K_stiff alpha
-    (eq. 42 with ERRATA 4)::
+    (eq. 42 with paper-errata item 4)::
 
         [[1, 1, 0, 0],
          [0, 0, 1, 1],
@@ -124,7 +133,7 @@ def phase_variable_model(
         ``"printed"``: eq. (47) exactly as printed, last row [0, -10007, -837, -28]
         and B = [0, 0, 0, 10007]. The printed gain is a misprint: 10007 is the
         neighbouring entry K_stiff F1/J_arm, and F2 as printed uses K_m where
-        units need K_g (ERRATA 2). For comparison only; never for simulation.
+        units need K_g (paper-errata item 2). For comparison only; never for simulation.
     """
     variant = choice("variant", variant, ("physical", "printed"))
     if variant == "printed":
@@ -160,7 +169,7 @@ def voltage_to_link_angle(params: RigParameters | None = None) -> TransferFuncti
     """Return V -> y: K_stiff F2/J_arm / (s (s^3 + F1 s^2 + K(J_eq+J_arm)/(J_eq J_arm) s + K F1/J_arm)).
 
     Paper set: 17622 / (s (s^3 + 28.24 s^2 + 838.3 s + 10011)); poles 0, -15.61,
-    -6.31 +- 24.52j (quanser.md).
+    -6.31 +- 24.52j (``docs/rig-parameters.md``).
     """
     A, B = theta_alpha_model(params)
     C = np.array([[1.0, 1.0, 0.0, 0.0]])
@@ -168,3 +177,47 @@ def voltage_to_link_angle(params: RigParameters | None = None) -> TransferFuncti
     num = np.trim_zeros(np.where(np.abs(num[0]) < 1e-9 * np.abs(num).max(), 0.0, num[0]), "f")
     poles = np.linalg.eigvals(A)
     return TransferFunction(num=num, den=den, poles=poles[np.argsort(poles.real)[::-1]])
+
+
+def state_space(params: RigParameters | None = None, coordinates: str = "theta_alpha"):
+    """Return the linear rig model as a ``control.StateSpace`` (python-control) with named signals.
+
+    Parameters
+    ----------
+    params : RigParameters, optional
+        Paper set by default.
+    coordinates : {"theta_alpha", "phase"}
+        ``"theta_alpha"``: eq. (41) (:func:`theta_alpha_model`), states ``STATE``,
+        outputs the four states and ``y`` = theta + alpha. ``"phase"``: eq. (46)
+        (:func:`phase_variable_model`, physical gain), states and outputs
+        ``PHASE_STATE``. Both have the one input ``V`` (motor voltage, V), so
+        ``sys["y", "V"]`` is the transfer V -> y of :func:`voltage_to_link_angle`
+        in either coordinates.
+
+    Returns
+    -------
+    control.StateSpace
+        Named ``"rig"``; its poles are those of :func:`voltage_to_link_angle`
+        (paper set: 0, -15.61, -6.31 +- 24.52j).
+
+    Raises
+    ------
+    ModuleNotFoundError
+        When python-control is not installed (``pip install 'udesmc[control]'``).
+    """
+    choice("coordinates", coordinates, COORDINATES)
+    try:
+        import control
+    except ImportError:
+        raise ModuleNotFoundError("udesmc.rig.analytic.state_space needs python-control; "
+                                  "install it with: pip install 'udesmc[control]'", name="control") from None
+    if coordinates == "phase":
+        A, B = phase_variable_model(params)
+        states = outputs = PHASE_STATE
+        C = np.eye(4)
+    else:
+        A, B = theta_alpha_model(params)
+        states, outputs = STATE, STATE + ("y",)
+        C = np.vstack([np.eye(4), [1.0, 1.0, 0.0, 0.0]])
+    return control.ss(A, B, C, np.zeros((C.shape[0], 1)), inputs=["V"], outputs=list(outputs),
+                      states=list(states), name="rig")
