@@ -94,7 +94,7 @@ def timed(fn, repeats):
 # --------------------------------------------------------------------------- MuJoCo
 def _raw_timer():
     """A function timing RAW_STEPS open-loop mj_step calls in C (rollout on the calling thread)."""
-    plant = build([TestbedConfig()], stepping="loop")[0]
+    plant = build([TestbedConfig()], stepping="loop").plant
     m = plant.models[0]
     d = mujoco.MjData(m)
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
-from udesmc import errors
+from udesmc import errors, jit
 
 VELOCITY_ESTIMATES = ("ideal", "highpass")
 
@@ -75,55 +75,115 @@ class SensorConfig:
 
 
 class Sensors:
-    """Batched measurement model; :meth:`measure` is called once per control sample."""
+    """Batched measurement model; :meth:`measure` is called once per control sample.
+
+    The measurement of one sample is :func:`measure_kernel` on the kernel state
+    :attr:`kernel_state` (:mod:`udesmc.jit`): numpy here, compiled in the
+    compiled closed loop. The noise of a sample is drawn from ``rng`` as one
+    array (2, N, 2) (positions, then velocities; (1, N, 2) with the high-pass
+    velocity estimate), so :meth:`kernel_inputs` can draw a block of samples at
+    once from the same stream.
+    """
 
     def __init__(self, config: SensorConfig, sample_time: float, batch: int, rng: np.random.Generator | None = None):
         self.config, self.batch = config, int(batch)
         errors.positive("sample_time", sample_time)
         self.rng = rng if rng is not None else np.random.default_rng(config.seed)
         self.resolution = 2 * math.pi / config.encoder_counts if config.encoder_counts else 0.0
-        self._out = np.zeros((self.batch, 4))
-        if config.velocity == "highpass":
+        N = self.batch
+        highpass = config.velocity == "highpass"
+        ad, bd, cd, dd = np.zeros((2, 2)), np.zeros(2), np.zeros(2), 0.0
+        if highpass:
             wc, z = 2 * math.pi * config.highpass_cutoff_hz, config.highpass_damping
             num, den = [wc * wc, 0.0], [1.0, 2 * z * wc, wc * wc]
             A, B, C, D = signal.tf2ss(num, den)
             ad, bd, cd, dd, _ = signal.cont2discrete((A, B, C, D), sample_time, method="bilinear")
-            self._ad, self._bd = np.asarray(ad), np.asarray(bd)[:, 0]
-            self._cd, self._dd = np.asarray(cd)[0], float(np.asarray(dd)[0, 0])
+            ad, bd, cd, dd = np.asarray(ad), np.asarray(bd)[:, 0], np.asarray(cd)[0], float(np.asarray(dd)[0, 0])
+        self._ad, self._bd = ad, bd
+        #: noise arrays per sample: positions and (ideal velocity) velocities
+        self._draws = (1 if highpass else 2) if config.noise_std_rad else 0
+        # the filter state of the two positions as (2N, 2), so that both products are 2-D
+        self.kernel_state = SensorState(
+            ideal=config.ideal, noisy=bool(config.noise_std_rad), resolution=self.resolution, highpass=highpass,
+            xf=np.zeros((2 * N, 2)), cd=np.ascontiguousarray(cd.reshape(2, 1)), dd=dd,
+            ad_t=np.ascontiguousarray(ad.T), bd=np.ascontiguousarray(bd.reshape(1, 2)), pos=np.zeros((N, 2)),
+            out=np.zeros((N, 4)))
+        self._out = self.kernel_state.out
+        self._no_noise = np.zeros((0, N, 2))
         self.reset()
+
+    @property
+    def _xf(self) -> np.ndarray:
+        """The high-pass filter state (N, 2 positions, 2)."""
+        return self.kernel_state.xf.reshape(self.batch, 2, 2)
 
     def reset(self, x0: np.ndarray | None = None) -> None:
         """Start the filters at rest at the positions of x0 (default 0)."""
-        if self.config.velocity == "highpass":
+        xf = self.kernel_state.xf
+        xf[:] = 0.0
+        if self.kernel_state.highpass and x0 is not None:
             # filter state for the two positions; starting from a constant input p0,
             # the steady state of a high-pass filter has output 0
-            self._xf = np.zeros((self.batch, 2, 2))
-            if x0 is not None:
-                p0 = np.asarray(x0, dtype=float)[..., :2]
-                ss = np.linalg.solve(np.eye(2) - self._ad, self._bd)  # state per unit constant input
-                self._xf = np.broadcast_to(p0, (self.batch, 2))[..., None] * ss
+            p0 = np.asarray(x0, dtype=float)[..., :2]
+            ss = np.linalg.solve(np.eye(2) - self._ad, self._bd)  # state per unit constant input
+            xf[:] = (np.broadcast_to(p0, (self.batch, 2))[..., None] * ss).reshape(-1, 2)
+
+    def draw(self, samples: int | None = None) -> np.ndarray:
+        """The noise of one sample (draws, N, 2), or of ``samples`` samples (samples, draws, N, 2)."""
+        shape = (self._draws, self.batch, 2) if samples is None else (samples, self._draws, self.batch, 2)
+        if not self._draws:
+            return np.zeros(shape)
+        return self.rng.normal(0.0, self.config.noise_std_rad, size=shape)
 
     def measure(self, x_true: np.ndarray) -> np.ndarray:
         """Measured [theta, alpha, theta', alpha'] (N, 4) from the true state.
 
         The result is an internal buffer, overwritten by the next call: copy it to keep it.
         """
-        c, out = self.config, self._out
-        if c.ideal:
-            out[:] = x_true
-            return out
-        pos = x_true[:, :2]
-        if c.noise_std_rad:
-            pos = pos + self.rng.normal(0.0, c.noise_std_rad, size=pos.shape)
-        if self.resolution:
-            pos = np.round(pos / self.resolution) * self.resolution
-        out[:, :2] = pos
-        if c.velocity == "ideal":
-            vel = x_true[:, 2:]
-            if c.noise_std_rad:
-                vel = vel + self.rng.normal(0.0, c.noise_std_rad, size=vel.shape)
-            out[:, 2:] = vel
-        else:
-            out[:, 2:] = self._xf @ self._cd + self._dd * pos
-            self._xf = self._xf @ self._ad.T + pos[..., None] * self._bd
+        return measure_kernel(self.kernel_state, x_true, self.draw() if self._draws else self._no_noise)
+
+    def kernel(self):
+        """The kernel state for the compiled loop."""
+        return self.kernel_state
+
+    def kernel_inputs(self, times: np.ndarray) -> np.ndarray:
+        """The noise of the samples at ``times`` (M, draws, N, 2), drawn in the order :meth:`measure` draws it."""
+        return self.draw(len(times))
+
+
+@jit.kernel
+def measure_kernel(st, x_true, noise):
+    """The measurement of one sample into ``st.out`` (returned): ``noise`` (draws, N, 2) as :meth:`Sensors.draw`."""
+    out = st.out
+    if st.ideal:
+        out[:] = x_true
         return out
+    pos = st.pos
+    pos[:] = x_true[:, :2]
+    if st.noisy:
+        pos[:] = pos + noise[0]
+    if st.resolution != 0.0:
+        pos[:] = np.round(pos / st.resolution) * st.resolution
+    out[:, :2] = pos
+    if not st.highpass:
+        if st.noisy:
+            out[:, 2:] = x_true[:, 2:] + noise[1]
+        else:
+            out[:, 2:] = x_true[:, 2:]
+    else:
+        xf = st.xf
+        out[:, 2:] = (xf @ st.cd).reshape(-1, 2) + st.dd * pos
+        xf[:] = xf @ st.ad_t + pos.reshape(-1, 1) * st.bd
+    return out
+
+
+@jit.kernel
+def _identity(st, x_true, noise):
+    return x_true
+
+
+#: the sensors' kernel state: options, the high-pass filter (state as (2N, 2)), buffers
+SensorState = jit.state("SensorState", "ideal noisy resolution highpass xf cd dd ad_t bd pos out",
+                        measure=measure_kernel)
+#: the kernel state of "no sensors" (y = x)
+NoSensors = jit.state("NoSensors", "none", measure=_identity)

@@ -26,7 +26,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from udesmc import errors
+from udesmc import errors, jit
 from udesmc.lti import zoh
 
 KINDS = ("sinusoidal", "sawtooth", "triangular", "constant", "zero")
@@ -150,6 +150,13 @@ class Reference:
             return a * math.sin(w * t)
         return 0.0
 
+    def at(self, times) -> np.ndarray:
+        """r at each of ``times`` (M,), the same numbers as calling it at each time."""
+        times = np.asarray(times, dtype=float)
+        if self.kind in ("step", "zero"):
+            return np.full(times.shape, self(0.0))
+        return np.array([self(t) for t in times.tolist()])
+
 
 def reference_model(variant: str = "unity_dc") -> tuple[np.ndarray, np.ndarray]:
     """(A_m, B_m) of the reference model, eq. (48), in the phase variables [y, y', y'', y'''].
@@ -204,28 +211,77 @@ class ReferenceModel:
             C, D = (np.asarray(v, dtype=float) for v in outputs)
             C = C.reshape(-1, n)
             D = D.reshape(-1)
+        m = C.shape[0]
         # one product gives the next state (columns 0..n-1) and the outputs (columns n..)
-        self._fused = np.hstack([ad.T, C.T])
-        self._fused_r = np.concatenate([bd, D])
-        self.r = np.zeros(self.batch)
+        N = self.batch
+        self.kernel_state = ModelState(fused=np.hstack([ad.T, C.T]), fused_r=np.concatenate([bd, D]),
+                                       z=np.zeros((N, n)), nxt=np.zeros((N, n)), r=np.zeros(N),
+                                       extra=np.zeros((N, m)))
+        self._r = np.zeros(N)
         self.reset()
+
+    @property
+    def z_m(self) -> np.ndarray:
+        """The model state at the current sample (N, n)."""
+        return self.kernel_state.z
+
+    @property
+    def r(self) -> np.ndarray:
+        """r at the current sample (N,)."""
+        return self.kernel_state.r
+
+    @property
+    def extra(self) -> np.ndarray:
+        """The outputs C z_m + D r at the current sample (N, m)."""
+        return self.kernel_state.extra
 
     def reset(self, z_m0=None) -> None:
         """z_m(0) = ``z_m0`` (default 0, as in Sec. 6)."""
-        self._next = np.zeros((self.batch, self.n)) if z_m0 is None else np.array(
-            np.broadcast_to(np.asarray(z_m0, dtype=float), (self.batch, self.n)))
-        self.z_m = self._next
-        self.extra = np.zeros((self.batch, self._fused.shape[1] - self.n))
+        st = self.kernel_state
+        st.nxt[:] = 0.0 if z_m0 is None else np.broadcast_to(np.asarray(z_m0, dtype=float), st.nxt.shape)
+        st.z[:] = st.nxt
+        st.r[:] = 0.0
+        st.extra[:] = 0.0
 
     def step(self, t: float) -> np.ndarray:
         """The model state z_m (N, n) at sample time t; r(t) is then held until the next sample.
 
         After the call ``r`` holds r(t) and ``extra`` the outputs C z_m + D r.
         """
-        z_m = self.z_m = self._next
-        self.r[:] = self.reference(t)
-        fused = z_m @ self._fused
-        fused += self.r[:, None] * self._fused_r
-        self._next = fused[:, :self.n]
-        self.extra = fused[:, self.n:]
-        return z_m
+        st = self.kernel_state
+        self._r[:] = self.reference(t)
+        model_step(st, self._r, st.z, st.r)
+        return st.z
+
+    def kernel(self):
+        """The kernel state for the compiled loop."""
+        return self.kernel_state
+
+    def kernel_inputs(self, times: np.ndarray) -> np.ndarray:
+        """r at the samples ``times`` (M, N) (``reference.at`` when it has one, else one call per time)."""
+        at = getattr(self.reference, "at", None)
+        if at is not None:
+            vals = np.asarray(at(times), dtype=float)
+        else:
+            vals = np.array([np.array(np.broadcast_to(np.asarray(self.reference(t), dtype=float), (self.batch,)))
+                             for t in np.asarray(times).tolist()])
+        return np.array(np.broadcast_to(vals.reshape(len(times), -1), (len(times), self.batch)))
+
+
+@jit.kernel
+def model_step(st, r, z_out, r_out):
+    """Advance the reference model's kernel state one sample with r (N,) held: z_m <- the next state
+    (into ``st.z`` and ``z_out``), r into ``st.r`` and ``r_out`` (the role ``model_step``)."""
+    n = st.z.shape[1]
+    st.z[:] = st.nxt
+    st.r[:] = r
+    fused = st.z @ st.fused
+    fused += st.r.reshape(-1, 1) * st.fused_r
+    st.nxt[:] = fused[:, :n]
+    st.extra[:] = fused[:, n:]
+    z_out[:] = st.z
+    r_out[:] = st.r
+
+
+#: the reference model's kernel state: the fused [Ad^T | C^T] and [Bd | D], z_m now, z_m next, r, outputs
+ModelState = jit.state("ModelState", "fused fused_r z nxt r extra", model_step=model_step)

@@ -25,6 +25,7 @@ import numpy as np
 
 from udesmc import errors
 from udesmc.control.protocol import ControllerContext
+from udesmc.control import smc_kernel
 from udesmc.control.smc import ControllerConfig, InputMap, SlidingModeController
 from udesmc.lti import zoh
 from udesmc.rig import analytic
@@ -133,12 +134,12 @@ class ModelFollowingController:
         error = np.vstack([self.T.T, -np.eye(4), np.zeros((1, 4))])                   # e = T x - z_m
         drift = np.concatenate([np.zeros(4), (A - self.A_m).T @ s_vec, [-(s_vec @ self.B_m)]])  # s w
         extra = np.vstack([np.zeros((4, 4)), ad.T, bd[None, :]])                       # z_m at the next sample
-        self.smc = SlidingModeController(config, A, B, s, batch=batch, inputs=InputMap(error, drift, extra))
+        inputs = InputMap(error, drift, extra, feedback=4, reference=True)             # v_in = [x | z_m | r]
+        self.smc = SlidingModeController(config, A, B, s, batch=batch, inputs=inputs)
         self.config, self.batch = config, self.smc.batch
         self.sample_time = self.smc.sample_time
         self.A = self.smc.A
         self.reference = reference
-        self._extra = self.smc._cols["extra"]
         self.reset()
 
     @property
@@ -162,9 +163,7 @@ class ModelFollowingController:
 
     def reset(self, z_m0=None) -> None:
         """Reset the SMC and the reference model (z_m(0) = 0 by default, as in Sec. 6)."""
-        self.smc.reset()
-        self._z_m_next = np.zeros((self.batch, 4)) if z_m0 is None else np.array(
-            np.broadcast_to(np.asarray(z_m0, dtype=float), (self.batch, 4)))
+        self.smc.reset(None if z_m0 is None else np.broadcast_to(np.asarray(z_m0, dtype=float), (self.batch, 4)))
 
     def step(self, t: float, x: np.ndarray) -> np.ndarray:
         """Voltage u (N,) at sample time t from the measured state x (N, 4).
@@ -172,13 +171,30 @@ class ModelFollowingController:
         ``z_m`` and ``r`` are the model state and reference at this sample.
         The model is advanced exactly over the sample with this r held (ZOH).
         """
-        v = self.smc.v
-        v[:, :4] = x
-        v[:, 4:8] = self._z_m_next
-        v[:, 8] = self.reference(t)
-        u = self.smc.advance(t)
-        self._z_m_next = self.smc.out[:, self._extra]
-        return u
+        smc_kernel.load_inputs(self.smc.kernel_state, x, self.reference(t))
+        return self.smc.advance(t)
+
+    kernel_signals = SlidingModeController.kernel_signals
+
+    def kernel(self):
+        """The kernel state for the compiled loop (that of the SMC)."""
+        return self.smc.kernel()
+
+    def kernel_inputs(self, times: np.ndarray):
+        """(decay (M, N), r (M, N)) at the samples ``times`` (:func:`reference_values` of the reference)."""
+        return self.smc.decay_at(times), reference_values(self.reference, times, self.batch)
+
+
+def reference_values(reference, times: np.ndarray, batch: int) -> np.ndarray:
+    """r at ``times`` as (M, N): ``reference.at(times)`` when the callable has it (vectorised, the same
+    numbers), else one call per time."""
+    at = getattr(reference, "at", None)
+    if at is not None:
+        vals = np.asarray(at(times), dtype=float)
+    else:
+        vals = np.array([np.array(np.broadcast_to(np.asarray(reference(t), dtype=float), (batch,)))
+                         for t in times.tolist()])
+    return np.array(np.broadcast_to(vals.reshape(len(times), -1), (len(times), batch)))
 
 
 class ModelFollowingSMC:
@@ -224,6 +240,8 @@ class ModelFollowingSMC:
         self.batch = ctx.batch
         if type(self).step is ModelFollowingSMC.step:  # a subclass with its own step keeps it
             self.step = self.engine.step  # the hot path, without an extra call layer
+            self.kernel, self.kernel_inputs = self.engine.kernel, self.engine.kernel_inputs
+            self.kernel_signals = self.engine.kernel_signals
 
     @property
     def signals(self) -> dict:

@@ -67,6 +67,7 @@ import numpy as np
 from udesmc import errors
 from udesmc.control.integrators import RULES as INTEGRATOR_RULES
 from udesmc.control.integrators import IntegratorChain
+from udesmc.control import smc_kernel as K
 
 LAWS = ("sign", "sat", "ude1", "ude2", "proposed")
 SURFACES = ("conventional", "modified")
@@ -223,12 +224,15 @@ class SlidingModeController:
     e^{-alpha (t - t0)} on the modified surface, xi the UDE integrator state)
     except the switching terms, so one precomputed matrix product per step
     gives sigma, sigma*, u_eq, the UDE estimate, the next integrator state and
-    the input map's extra outputs (:meth:`_product`); the laws then apply
-    sign, sat and the layer test of eq. (32) elementwise. Call :meth:`reset`
-    before a run; the first :meth:`step` after it records sigma(0) and t0.
-    :meth:`step` must be called once per sample time. :attr:`signals` maps the
-    names of ``SIGNALS`` to the (N,) values of the last step; the arrays are
-    rebound (not overwritten) by every step.
+    the input map's extra outputs; the laws then apply sign, sat and the layer
+    test of eq. (32) elementwise. That step is one function,
+    :func:`udesmc.control.smc_kernel.step`, on the controller's
+    :attr:`kernel_state`: :meth:`step` runs it with numpy, the compiled closed
+    loop (:mod:`udesmc.simulation.kernel`) the same function compiled. Call
+    :meth:`reset` before a run; the first :meth:`step` after it records
+    sigma(0) and t0. :meth:`step` must be called once per sample time.
+    :attr:`signals` maps the names of ``SIGNALS`` to the (N,) values of the
+    last step (fresh arrays after every step).
     """
 
     def __init__(self, config: ControllerConfig, A, b, s, batch: int = 1, *, inputs: "InputMap | None" = None):
@@ -267,13 +271,10 @@ class SlidingModeController:
 
         #: 1.0 where the modified surface (eq. 21) is used, 0.0 for the conventional one (eq. 5)
         self.modified = (per_element_option("surface", c.resolved_surface) == "modified").astype(float)
-        self._any_modified = bool(self.modified.any())
         gates = per_element_option("gate_variable", c.gate_variable)
         policies = per_element_option("integrator_policy", c.integrator_policy)
         self.gate_star = gates == "sigma_star"
-        self._all_gate_star = bool(self.gate_star.all())
         self.policy_integrate = policies == "integrate"
-        self._all_integrate = bool(self.policy_integrate.all())
         self.policy_reset = policies == "reset"
         self.policy_bumpless = policies == "bumpless"
         orders = per_element_option("ude_order", c.filter_order).astype(int)
@@ -296,76 +297,65 @@ class SlidingModeController:
         self.inputs = inputs if inputs is not None else InputMap.identity(n)
         if self.inputs.error.shape[1] != n:
             raise errors.ConfigError(f"inputs.error has shape {self.inputs.error.shape}; allowed: (n_in, {n})")
-        self._build_product()
+        self.sample_time = float(c.sample_time)
+        self.kernel_state, self._cols = K.new_state(self)
+        self.v, self._M = self.kernel_state.v, self.kernel_state.M
         #: alpha as a float when it is the same for every element (cheaper exp), else None
         self._alpha_uniform = float(self.alpha[0]) if np.all(self.alpha == self.alpha[0]) else None
-        self.sample_time = float(c.sample_time)
-        self._sat_standard = c.sat_reading == SAT_READINGS[0]
-        self.signals = {name: np.zeros(self.batch, dtype=bool if name == "branch" else float) for name in SIGNALS}
-        self.u = np.zeros(self.batch)
-        self._zeros = np.zeros(self.batch)
-        self._all_false = np.zeros(self.batch, dtype=bool)  # constants: never written in place
-        self._all_true = np.ones(self.batch, dtype=bool)
+        self._decay = np.zeros(self.batch)
+        self._u, self._sig = self.kernel_state.u, self.kernel_state.sig
+        self._signals_at, self._signals = -1, {}
         self.reset()
 
-    # --------------------------------------------------------------- product
-    def _build_product(self) -> None:
-        """M of out = v @ M, v = [v_in | d | xi]; columns [sigma, sigma*, u_eq, e_lin, xi_next, extra]."""
-        N, o, sb = self.batch, self.order, self.sb
-        E, drift, extra = self.inputs.error, self.inputs.drift, self.inputs.extra
-        n_in, m = E.shape[0], extra.shape[1]
-        Es = E @ self.s                      # sigma = v_in . Es
-        EsA = E @ self.sA + drift            # s A e + s w = v_in . EsA
-        nv, nout = n_in + 1 + o, 4 + o + m
-        self._cols = {"in": slice(0, n_in), "d": n_in, "xi": slice(n_in + 1, n_in + 1 + o),
-                      "xi_next": slice(4, 4 + o), "extra": slice(4 + o, 4 + o + m)}
-        M = np.zeros((N, nv, nout))
-        M[:, :n_in, 0] = Es
-        M[:, :n_in, 1] = Es
-        M[:, n_in, 1] = -1.0                 # sigma* = sigma - d (eq. 21); d = 0 on the conventional surface
-        # u_eq = -(sb)^-1 (s A e + s w + alpha d + k sigma*) (eq. 7, 24, 31)
-        M[:, :n_in, 2] = -(EsA[None, :] + self.k[:, None] * Es[None, :]) / sb
-        M[:, n_in, 2] = -(self.alpha - self.k) / sb
-        if o:
-            gs, gx = self.ude_gain_sigma, self.ude_gain_state
-            ad, bd = self.chain.ad, self.chain.bd
-            M[:, :n_in, 3] = gs[:, None] * Es[None, :]        # UDE estimate, eq. (25)/(30)
-            M[:, n_in, 3] = -gs
-            M[:, n_in + 1:, 3] = gx
-            M[:, :n_in, 4:4 + o] = Es[:, None] * bd[None, :]  # xi_next = Ad xi + Bd sigma*
-            M[:, n_in, 4:4 + o] = -bd
-            M[:, n_in + 1:, 4:4 + o] = ad.T
-        if m:
-            M[:, :n_in, 4 + o:] = extra
-        self._shared = bool(np.all(M == M[:1]))
-        self._M = M[0] if self._shared else M
-
-    def _product(self) -> np.ndarray:
-        v = self.v
-        return v @ self._M if self._shared else np.matmul(v[:, None, :], self._M)[:, 0, :]
-
     # ------------------------------------------------------------------ state
-    def reset(self) -> None:
-        """Forget sigma(0), t0 and the integrator states."""
-        if getattr(self, "v", None) is None:
-            #: the product's input [v_in | d | xi] (N, n_in + 1 + order); callers may write v_in in place
-            self.v = np.zeros((self.batch, self._cols["d"] + 1 + self.order))
-        else:
-            self.v[:] = 0.0
-        self.sigma0 = np.zeros(self.batch)
-        self._sigma0_modified = np.zeros(self.batch)
-        self.t0 = None
-        self._inside_prev = np.ones(self.batch, dtype=bool)
-        self._all_inside_prev = True
-        self._u_n_prev = np.zeros(self.batch)
-        self._fresh = np.ones(self.batch, dtype=bool)  # integrals restart at the next sample
-        self._any_fresh = self.order > 0
-        self.out = None
+    def reset(self, feedback0=None) -> None:
+        """Forget sigma(0), t0 and the integrator states; ``feedback0`` (N, nfb): the fed-back
+        extra outputs of the first step (the model-following form's z_m(0); default 0)."""
+        st = self.kernel_state
+        for arr in (st.v, st.out, st.t0, st.i, self._u, self._sig, st.f[K.SIGMA0], st.f[K.S0M], st.f[K.U_N_PREV]):
+            arr[...] = 0
+        st.b[K.INSIDE_PREV] = True
+        st.b[K.FRESH] = True
+        st.b[K.TRUE] = True
+        st.i[K.ALL_INSIDE_PREV] = 1
+        st.i[K.ANY_FRESH] = 1 if self.order > 0 else 0
+        st.fb0[...] = 0.0 if feedback0 is None else feedback0
+
+    @property
+    def t0(self) -> float | None:
+        """Time of the first step after :meth:`reset` (None before it)."""
+        return float(self.kernel_state.t0[0]) if self.kernel_state.i[K.STARTED] else None
+
+    @property
+    def sigma0(self) -> np.ndarray:
+        """sigma at the first step after :meth:`reset` (N,)."""
+        return self.kernel_state.f[K.SIGMA0]
+
+    @property
+    def out(self) -> np.ndarray | None:
+        """The product of the last step [sigma, sigma*, u_eq, e_lin, xi_next, extra] (N, nout)."""
+        return self.kernel_state.out if self.kernel_state.i[K.STARTED] else None
+
+    @property
+    def u(self) -> np.ndarray:
+        """The command of the last step (N,)."""
+        return self._u
 
     @property
     def xi(self) -> np.ndarray:
         """The UDE integrator state (N, order) (zero columns without a UDE)."""
         return self.v[:, self._cols["xi"]]
+
+    @property
+    def signals(self) -> dict:
+        """The signals of the last step by name (``SIGNALS``; fresh arrays after each step)."""
+        steps = int(self.kernel_state.i[K.STEPS])
+        if self._signals_at != steps:
+            sig = self._sig.copy()
+            self._signals = {name: sig[i] for i, name in enumerate(K.SIGNAL_ROWS[:-1])}
+            self._signals["branch"] = sig[-1] != 0.0  # BRANCH_OUTSIDE = 1 where outside
+            self._signals_at = steps
+        return self._signals
 
     def rho(self, x: np.ndarray, t: float) -> np.ndarray:
         """Switching gain rho(x, t), shape (N,)."""
@@ -378,11 +368,6 @@ class SlidingModeController:
         if not np.all(np.isfinite(r) & (r > 0)):
             raise errors.ConfigError(f"rho(x, t) at t = {t!r} returned {r!r}; allowed: finite and > 0")
         return r
-
-    def _rho_now(self, t: float) -> np.ndarray:
-        if self._rho_fn is None:
-            return self._rho
-        return self.rho(self.v[:, self._cols["in"]] @ self.inputs.error, t)
 
     # ------------------------------------------------------------------- step
     def step(self, t: float, x: np.ndarray, w: np.ndarray | None = None,
@@ -401,98 +386,53 @@ class SlidingModeController:
 
     def advance(self, t: float, sigma_drift=None) -> np.ndarray:
         """The step for the input already written into ``v[:, :n_in]`` (see :meth:`step`)."""
-        v, cols = self.v, self._cols
-        if self.t0 is None:
-            self.t0 = float(t)
-            self.sigma0 = v[:, cols["in"]] @ (self.inputs.error @ self.s)
-            self._sigma0_modified = self.modified * self.sigma0
-        if self._any_modified:
-            a = self._alpha_uniform
-            if a is not None and self.batch == 1:
-                v[0, cols["d"]] = self._sigma0_modified[0] * math.exp(-a * (t - self.t0))
-            else:
-                v[:, cols["d"]] = self._sigma0_modified * np.exp(-(a if a is not None else self.alpha) * (t - self.t0))
-        out = self._product()
+        st = self.kernel_state
+        if self._rho_fn is not None and st.law != K.UDE1 and st.law != K.UDE2:
+            st.f[K.RHO] = self.rho(self.v[:, self._cols["in"]] @ self.inputs.error, t)
+        st.i[K.LOAD] = 0
+        st.i[K.HAS_DRIFT] = sigma_drift is not None
         if sigma_drift is not None:
-            out[:, 2] -= sigma_drift / self.sb
-        sigma, sig_s, u_eq = out[:, 0], out[:, 1], out[:, 2]
-        law = self.config.law
-        if law == "sign":
-            u_n = -self._rho_now(t) * np.sign(sig_s * self.sb)
-            inside = self._all_false
-        elif law == "sat":
-            z = sig_s * self.sb / self.eps
-            if self._sat_standard:
-                u_n = -self._rho_now(t) * np.minimum(np.maximum(z, -1.0), 1.0)  # sat(z); np.clip's wrapper costs 2x
-                inside = np.abs(z) <= 1.0
-            elif self.config.sat_reading == "gain":
-                u_n = -(self._rho_now(t) / self.eps) * np.minimum(np.maximum(z, -1.0), 1.0)
-                inside = np.abs(z) <= 1.0
-            else:  # constant: eq. (9) as printed
-                rho = self._rho_now(t)
-                inside = np.abs(z) <= 1.0
-                u_n = np.where(inside, -rho / self.eps, -rho * np.sign(z))
-        elif law in ("ude1", "ude2"):
-            if self._any_fresh:
-                out = self._restart(out, self._fresh, None, sigma_drift)
-            u_n = -out[:, 3]
-            v[:, cols["xi"]] = out[:, cols["xi_next"]]
-            inside = self._all_true
-        else:  # proposed, eq. (31)-(32)
-            g = sig_s if self._all_gate_star else np.where(self.gate_star, sig_s, sigma)
-            gsb = g * self.sb
-            inside = np.abs(gsb) <= self.eps
-            all_inside = bool(inside[0]) if self.batch == 1 else bool(inside.all())
-            restart = self._fresh if self._any_fresh else None
-            bump = None
-            if not (all_inside and self._all_inside_prev):
-                entry = inside & ~self._inside_prev
-                entered = entry & self.policy_reset
-                if entered.any():
-                    restart = entered if restart is None else restart | entered
-                bump = entry & self.policy_bumpless
-                if not bump.any():
-                    bump = None
-            if restart is not None or bump is not None:
-                out = self._restart(out, restart if restart is not None else self._all_false, bump, sigma_drift)
-            u_ude = -out[:, 3]
-            u_n = u_ude if all_inside else np.where(inside, u_ude, -self._rho_now(t) * np.sign(gsb))
-            if all_inside or self._all_integrate:
-                v[:, cols["xi"]] = out[:, cols["xi_next"]]
-            else:
-                hold = ~(inside | self.policy_integrate)
-                v[:, cols["xi"]] = np.where(hold[:, None], v[:, cols["xi"]], out[:, cols["xi_next"]])
-            self._all_inside_prev = all_inside
-        u = u_eq + u_n
-        self._inside_prev = inside
-        self._u_n_prev = u_n
-        self.out = out
-        # the signals are rebound, not copied: they are fresh arrays every step
-        sig = self.signals
-        sig["sigma"], sig["sigma_star"], sig["u_eq"], sig["u_n"] = out[:, 0], out[:, 1], out[:, 2], u_n
-        sig["e_hat"] = out[:, 3] if self.order else self._zeros
-        sig["branch"] = ~inside  # BRANCH_OUTSIDE = 1 where outside
-        self.u = u
-        return u
+            st.f[K.DRIFT] = sigma_drift
+        K.step(st, float(t), None, self.decay_at(t), None, self._u, self._sig)
+        return self._u.copy()
 
-    def _restart(self, out, restart, bump, sigma_drift):
-        """Set the integrals where ``restart`` (to zero) and ``bump`` (bumpless: u_n continuous
-        across the layer edge, I2 zeroed) at this sample, and redo the product."""
-        xi, sig = self.v[:, self._cols["xi"]], out[:, 1]
-        chain = self.chain
-        target = np.zeros((self.batch, self.order))
-        mask = restart.copy()
-        if bump is not None:
-            target[:, 0] = np.where(bump, (-self.sb * self._u_n_prev - self.coef[:, 0] * sig) / self.coef[:, 1], 0.0)
-            mask |= bump
-        want = (target - sig[:, None] * chain.dd) @ chain._cd_inv.T
-        xi[mask] = want[mask]  # xi is a view into v
-        self._fresh[:] = False
-        self._any_fresh = False
-        out = self._product()
-        if sigma_drift is not None:
-            out[:, 2] -= sigma_drift / self.sb
-        return out
+    def decay_at(self, t):
+        """e^{-alpha (t - t0)} at time t (N,), or at the times of an array (M, N); t0 = t (or the
+        first time) before the first step. Zeros when no element uses the modified surface."""
+        st = self.kernel_state
+        scalar = np.ndim(t) == 0
+        if not st.any_modified:
+            return self._decay if scalar else np.zeros((len(t), self.batch))
+        t0 = float(st.t0[0]) if st.i[K.STARTED] else (t if scalar else float(t[0]))
+        a = self._alpha_uniform
+        if scalar:
+            if a is not None and self.batch == 1:
+                self._decay[0] = math.exp(-a * (t - t0))
+            else:
+                self._decay[:] = np.exp(-(a if a is not None else self.alpha) * (t - t0))
+            return self._decay
+        t = np.asarray(t, dtype=float)
+        if a is not None and self.batch == 1:
+            return np.array([[math.exp(-a * (tk - t0))] for tk in t.tolist()])
+        if a is not None:
+            return np.repeat(np.exp(-a * (t - t0))[:, None], self.batch, axis=1)
+        return np.exp(-self.alpha[None, :] * (t[:, None] - t0))
+
+    # --------------------------------------------------------- compiled loop
+    #: the rows of the kernel's signals: (name, is a bool signal)
+    kernel_signals = tuple((name, name == "branch") for name in K.SIGNAL_ROWS)
+
+    def kernel(self):
+        """The kernel state for the compiled loop (which loads the input at each step), or None when
+        rho is a function (Python code)."""
+        if self._rho_fn is not None:
+            return None
+        self.kernel_state.i[K.LOAD], self.kernel_state.i[K.HAS_DRIFT] = 1, 0
+        return self.kernel_state
+
+    def kernel_inputs(self, times: np.ndarray):
+        """(decay (M, N), r (M, N)) at the samples ``times`` for the compiled loop (r: zeros)."""
+        return self.decay_at(times), np.zeros((len(times), self.batch))
 
 
 @dataclass(frozen=True)
@@ -502,12 +442,17 @@ class InputMap:
     ``error`` (n_in, n): the law's state e = v_in @ error; ``drift`` (n_in,):
     the known drift of sigma, s w = v_in @ drift; ``extra`` (n_in, m): further
     linear outputs v_in @ extra computed in the same product (the next
-    reference-model state of the model-following form).
+    reference-model state of the model-following form). v_in is laid out as
+    [y | f | r]: the controller's input y, then ``feedback`` columns f that
+    are the first ``feedback`` extra outputs of the previous sample, then the
+    reference r when ``reference`` (:func:`udesmc.control.smc_kernel.load_inputs`).
     """
 
     error: np.ndarray
     drift: np.ndarray
     extra: np.ndarray
+    feedback: int = 0
+    reference: bool = False
 
     @classmethod
     def identity(cls, n: int) -> "InputMap":

@@ -14,6 +14,8 @@ voltage the amplifier produces: it models load torques in volt units, eq. 2).
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import os
 from collections.abc import Sequence
 
@@ -21,7 +23,7 @@ import mujoco
 from mujoco import rollout as mj_rollout
 import numpy as np
 
-from udesmc import errors
+from udesmc import errors, jit
 from udesmc.lti import zoh
 from udesmc.rig import analytic
 from udesmc.rig.builder import ModelOptions, build_model
@@ -36,6 +38,53 @@ STEPPING = ("auto", "loop", "rollout")
 ROLLOUT_MIN_BATCH = 8
 _ROLLOUT_CONTROL = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_QFRC_APPLIED)
 _FULL_STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+
+def _mj_step_address() -> int | None:
+    """Address of MuJoCo's C ``mj_step`` in the library the ``mujoco`` package loaded (None if not found)."""
+    folder = os.path.dirname(mujoco.__file__)
+    names = sorted(f for f in os.listdir(folder) if f.startswith(("libmujoco", "mujoco"))
+                   and (".so" in f or f.endswith((".dylib", ".dll"))))
+    candidates = [os.path.join(folder, f) for f in names] + [ctypes.util.find_library("mujoco")]
+    for path in filter(None, candidates):
+        try:
+            return ctypes.cast(ctypes.CDLL(path).mj_step, ctypes.c_void_p).value
+        except (OSError, AttributeError):
+            continue
+    return None
+
+
+_MJ_STEP = _mj_step_address()
+
+
+@jit.kernel
+def mujoco_read(st, out):
+    """The true state [theta, alpha, theta', alpha'] of every plant into ``out`` (N, 4)."""
+    iq, iv = st.iq, st.iv
+    for i in range(out.shape[0]):
+        qpos, qvel = st.qpos[i], st.qvel[i]
+        out[i, 0] = qpos[iq]
+        out[i, 1] = qpos[iq + 1]
+        out[i, 2] = qvel[iv]
+        out[i, 3] = qvel[iv + 1]
+
+
+@jit.kernel
+def mujoco_advance(st, voltage, disturbance):
+    """One control period: ``disturbance.shape[1]`` calls of MuJoCo's ``mj_step`` per plant with the
+    voltage held (MuJoCo clamps it to ctrlrange) and the disturbance torque on theta."""
+    act, dof = st.act, st.dof
+    for j in range(disturbance.shape[1]):
+        for i in range(voltage.shape[0]):
+            st.ctrl[i][act] = voltage[i]
+            st.qfrc[i][dof] = disturbance[i, j] * st.tpv[i]
+            jit.c_call(st.fptr, st.models[i], st.datas[i])
+
+
+#: kernel state of MujocoRig's loop stepping: mj_step's address, each plant's mjModel/mjData addresses and
+#: qpos, qvel, ctrl, qfrc_applied arrays, the theta/alpha offsets, the motor and theta dof, torque per volt
+MujocoState = jit.state("MujocoState", "fptr models datas qpos qvel ctrl qfrc iq iv act dof tpv",
+                        read=mujoco_read, advance=mujoco_advance)
 
 
 def _as_slice(addresses):
@@ -110,6 +159,14 @@ class MujocoRig:
         if stepping == "auto":
             stepping = "rollout" if self.batch >= ROLLOUT_MIN_BATCH and not constrained else "loop"
         self.stepping = stepping
+        self._kernel = None
+        if stepping == "loop" and _MJ_STEP is not None:
+            lists = [[d.qpos for d in self.datas], [d.qvel for d in self.datas], [d.ctrl for d in self.datas],
+                     [d.qfrc_applied for d in self.datas]]
+            self._kernel = MujocoState(
+                _MJ_STEP, np.array([mm._address for mm in self.models], dtype=np.int64),
+                np.array([d._address for d in self.datas], dtype=np.int64), *lists,
+                self._qpos.start, self._qvel.start, int(self._motor), self._theta_dof, self._torque_per_volt)
         if stepping == "rollout":
             if threads is None:
                 threads = min(os.cpu_count() or 1, 8, self.batch)
@@ -141,10 +198,22 @@ class MujocoRig:
             out[:, :2] = self._full[:, self._state_pos]
             out[:, 2:] = self._full[:, self._state_vel]
             return out
+        if self._kernel is not None:
+            mujoco_read(self._kernel, out)
+            return out
         for i, (qpos, qvel, _, _) in enumerate(self._io):
             out[i, :2] = qpos
             out[i, 2:] = qvel
         return out
+
+    def kernel(self):
+        """The kernel state of the compiled loop (the loop stepping; None with rollout)."""
+        if self._kernel is None:
+            return None
+        from numba.typed import List  # the compiled loop runs only with numba
+
+        k = self._kernel
+        return k._replace(qpos=List(k.qpos), qvel=List(k.qvel), ctrl=List(k.ctrl), qfrc=List(k.qfrc))
 
     n = 4
     state_names = STATE_NAMES
@@ -175,6 +244,9 @@ class MujocoRig:
                                nstep=substeps, state=self._out_buf, skip_checks=True)
             self._full[:] = self._out_buf[:, -1]
             return
+        if self._kernel is not None:
+            mujoco_advance(self._kernel, voltage, disturbance)
+            return
         for j in range(disturbance.shape[1]):
             dj = disturbance[:, j]
             for i, (m, d, (_, _, ctrl, qfrc)) in enumerate(zip(self.models, self.datas, self._io)):
@@ -186,7 +258,7 @@ class MujocoRig:
         """Total MuJoCo warnings raised so far (all plants; with rollout, those
         raised in the rollout threads' data)."""
         datas = self.datas + (self._thread_datas if self.stepping == "rollout" else [])
-        return int(sum(int(w.number) for d in datas for w in d.warning))
+        return int(sum(int(d.warning.number.sum()) for d in datas))
 
     def close(self) -> None:
         """Stop the rollout thread pool (if any)."""

@@ -36,6 +36,7 @@ from collections.abc import Callable, Collection
 import numpy as np
 
 from udesmc import errors
+from udesmc.simulation.kernel import CompiledBody
 from udesmc.simulation.trajectory import LOOP_SERIES, Trajectory, first_bad_sample
 
 #: |state| (in the plant's units) at or above this is divergence
@@ -112,11 +113,14 @@ def closed_loop(plant, controller, t_final: float, *, sensors=None, disturbance=
         reference_model.reset()
 
     block = min(BLOCK, samples)
+    compiled = CompiledBody.of(plant, sensors, reference_model, controller,
+                               getattr(controller, "kernel_signals", None))
     xb = np.zeros((block, N, n))      # the state is always buffered: the divergence check needs it
     ub = np.zeros((block, N))
     sig_buf: dict[str, np.ndarray] | None = None
-    rb = np.zeros((block, N)) if reference_model is not None else None
-    zb = np.zeros((block, N, reference_model.n)) if reference_model is not None else None
+    nm = reference_model.n if reference_model is not None else 0
+    rb = np.zeros((block, N)) if reference_model is not None or compiled else None
+    zb = np.zeros((block, N, nm)) if reference_model is not None or compiled else None
     traj = Trajectory(t=np.arange(kept) * (h * decimate),
                       x=np.zeros((N, kept if wants("x") else 0, n)),
                       u=np.zeros((N, kept if wants("u") else 0)),
@@ -131,6 +135,24 @@ def closed_loop(plant, controller, t_final: float, *, sensors=None, disturbance=
     step = controller.step
     ref_step = reference_model.step if reference_model is not None else None
 
+    def make_sig_buf(names_bool):
+        unknown = set() if keep is None else keep - set(LOOP_SERIES) - {name for name, _ in names_bool}
+        if unknown:
+            raise errors.ConfigError(f"record = {sorted(unknown)!r} is not allowed; allowed: "
+                                     f"{', '.join(LOOP_SERIES)} and the controller's signals "
+                                     f"({', '.join(name for name, _ in names_bool) or 'none'})")
+        bufs = {name: np.zeros((block, N), dtype=bool if is_bool else float)
+                for name, is_bool in names_bool if wants(name)}
+        for name, buf in bufs.items():
+            traj.signals[name] = np.zeros((N, kept), dtype=buf.dtype)
+        return bufs
+
+    if compiled:
+        sb = np.zeros((block, compiled.n_signals, N))
+        sig_rows = {name: i for i, (name, _) in enumerate(controller.kernel_signals)}
+        sig_buf = make_sig_buf(controller.kernel_signals)
+        dq_zero = np.zeros((block, N, Q))
+
     with np.errstate(over="ignore", invalid="ignore"):  # divergence is reported, not warned about
         for k0 in range(0, samples, block):
             k1 = min(samples, k0 + block)
@@ -144,35 +166,32 @@ def closed_loop(plant, controller, t_final: float, *, sensors=None, disturbance=
                     dq = np.ascontiguousarray(dq.transpose(1, 0, 2))  # (B, N, Q)
             else:
                 dk, dq = None, None
-            for k in range(k0, k1):
-                j = k - k0
-                plant.state(x_true)
-                xb[j] = x_true
-                y = measure(x_true) if measure is not None else x_true
-                if ref_step is not None:
-                    zb[j] = ref_step(k * h)
-                    rb[j] = reference_model.r
-                u = step(k * h, y)
-                ub[j] = u
-                sigs = controller.signals
-                if sig_buf is None:
-                    unknown = set() if keep is None else keep - set(LOOP_SERIES) - set(sigs)
-                    if unknown:
-                        raise errors.ConfigError(f"record = {sorted(unknown)!r} is not allowed; allowed: "
-                                                 f"{', '.join(LOOP_SERIES)} and the controller's signals "
-                                                 f"({', '.join(sigs) or 'none'})")
-                    sig_buf = {name: np.zeros((block, N), dtype=bool if np.asarray(v).dtype == bool else float)
-                               for name, v in sigs.items() if wants(name)}
-                    for name, buf in sig_buf.items():
-                        traj.signals[name] = np.zeros((N, kept), dtype=buf.dtype)
+            if compiled:
+                compiled.run(k0, k1, samples, h, tk, xb, ub, zb, rb, sb, pending, dq if dq is not None else dq_zero)
                 for name, buf in sig_buf.items():
-                    buf[j] = sigs[name]
-                if k + 1 == samples:
-                    break
-                if delay_samples:
-                    pending[k % (delay_samples + 1)] = u
-                    u = pending[(k + 1) % (delay_samples + 1)]
-                plant.advance(u, dq[j] if dq is not None else no_disturbance)
+                    buf[: k1 - k0] = sb[: k1 - k0, sig_rows[name]]
+            else:
+                for k in range(k0, k1):
+                    j = k - k0
+                    plant.state(x_true)
+                    xb[j] = x_true
+                    y = measure(x_true) if measure is not None else x_true
+                    if ref_step is not None:
+                        zb[j] = ref_step(k * h)
+                        rb[j] = reference_model.r
+                    u = step(k * h, y)
+                    ub[j] = u
+                    sigs = controller.signals
+                    if sig_buf is None:
+                        sig_buf = make_sig_buf([(name, np.asarray(v).dtype == bool) for name, v in sigs.items()])
+                    for name, buf in sig_buf.items():
+                        buf[j] = sigs[name]
+                    if k + 1 == samples:
+                        break
+                    if delay_samples:
+                        pending[k % (delay_samples + 1)] = u
+                        u = pending[(k + 1) % (delay_samples + 1)]
+                    plant.advance(u, dq[j] if dq is not None else no_disturbance)
             nb = k1 - k0
             _check_block(xb[:nb], ub[:nb], plant, k0, h, state_limit, command_limit)
             # move the block's kept samples (k % decimate == 0) into the trajectory

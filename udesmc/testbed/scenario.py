@@ -128,6 +128,7 @@ def _reference(config: TestbedConfig, batch: int):
         buf[:] = r(t)
         return buf
 
+    reference.at = r.at  # the same values at many times (the compiled loop's block inputs)
     return r, reference
 
 

@@ -1,0 +1,255 @@
+"""The per-sample step of :class:`~udesmc.control.smc.SlidingModeController`: one kernel for numpy and numba.
+
+:func:`step` is the law of one sample (the laws are described in
+:mod:`udesmc.control.smc`): it writes the input vector v = [v_in | d | xi],
+takes the one precomputed product out = v @ M (sigma, sigma*, u_eq, the UDE
+estimate, the next integrator state and the input map's extra outputs), then
+applies sign, sat and the layer test of eq. (32) elementwise and restarts the
+integrators where the policy asks. It works on a :data:`SMCState` (a
+namedtuple of arrays owned by the controller, updated in place) and is written
+with the part of numpy numba compiles too (:mod:`udesmc.jit`): the
+controller's ``step`` runs it as numpy, and the compiled closed loop
+(:mod:`udesmc.simulation.kernel`) runs the same function compiled.
+
+Input of the law: v_in = [y | f | r] with y the controller's input (the
+state, or the measured state of the model-following form), f the ``extra``
+outputs of the previous sample's product fed back (the model-following form's
+reference-model state, ``nfb`` columns) and r the reference (``has_r``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from udesmc import jit
+
+#: the laws and sat readings in code order (udesmc.control.smc.LAWS, SAT_READINGS)
+LAWS = ("sign", "sat", "ude1", "ude2", "proposed")
+SAT_READINGS = ("standard", "gain", "constant")
+
+#: law codes (the order of ``LAWS``) and sat readings (the order of ``SAT_READINGS``)
+SIGN, SAT, UDE1, UDE2, PROPOSED = range(5)
+SAT_STANDARD, SAT_GAIN, SAT_CONSTANT = range(3)
+#: rows of ``st.f`` (float, (rows, N)): per-element gains and state
+MODIFIED, SIGMA0, S0M, RHO, EPS, U_N_PREV, DRIFT, COEF0, COEF1 = range(9)
+#: rows of ``st.b`` (bool, (rows, N)): options, layer state and two constant rows
+GATE_STAR, P_INTEGRATE, P_RESET, P_BUMPLESS, INSIDE_PREV, FRESH, FALSE, TRUE = range(8)
+#: entries of ``st.i`` (int64): the first step has run; every element was inside the layer at the last
+#: step; integrals restart at the next step somewhere; load v_in at the step; subtract a drift; steps taken
+STARTED, ALL_INSIDE_PREV, ANY_FRESH, LOAD, HAS_DRIFT, STEPS = range(6)
+#: rows of ``sig``: the controller's signals in this order (branch as 0.0 / 1.0)
+SIGNAL_ROWS = ("sigma", "sigma_star", "u_eq", "u_n", "e_hat", "branch")
+
+
+def _product_compiled(v, M, out):
+    if M.shape[0] == 1:
+        out[:] = v @ M[0]
+    else:  # numba has no stacked matmul; a 2-D product per element gives the same numbers
+        for i in range(v.shape[0]):
+            out[i:i + 1] = v[i:i + 1] @ M[i]
+
+
+@jit.kernel(compiled=_product_compiled)
+def product(v, M, out):
+    """out = v @ M for M of shape (1, nv, nout) (shared) or (N, nv, nout) (one per element)."""
+    if M.shape[0] == 1:
+        out[:] = v @ M[0]
+    else:
+        out[:] = np.matmul(v[:, None, :], M)[:, 0, :]
+
+
+@jit.kernel
+def load(v, out, fb0, flags, y, r, ny, nfb, extra0, has_r):
+    """Write v_in = [y | f | r] into v (f: the previous sample's extra outputs, or ``fb0`` at the first)."""
+    v[:, :ny] = y
+    if nfb:
+        if flags[STARTED]:
+            v[:, ny:ny + nfb] = out[:, extra0:extra0 + nfb]
+        else:
+            v[:, ny:ny + nfb] = fb0
+    if has_r:
+        v[:, ny + nfb] = r
+
+
+def load_inputs(st, y, r):
+    """:func:`load` on the state ``st``."""
+    load(st.v, st.out, st.fb0, st.i, y, r, st.ny, st.nfb, st.extra0, st.has_r)
+
+
+@jit.kernel
+def redo(v, M, out, f, flags, sb):
+    """The product again (after the integrals changed), with the drift subtracted."""
+    product(v, M, out)
+    if flags[HAS_DRIFT]:
+        out[:, 2] -= f[DRIFT] / sb
+
+
+@jit.kernel
+def restart(st, restart_mask, bump, have_bump):
+    """Set the integrals where ``restart_mask`` (to zero) and ``bump`` (bumpless: u_n continuous across
+    the layer edge, I2 zeroed) at this sample, and redo the product."""
+    v, out, f = st.v, st.out, st.f
+    x0 = st.xi0
+    sig = out[:, 1].copy()
+    target = np.zeros((v.shape[0], st.order))
+    mask = restart_mask.copy()
+    if have_bump:
+        target[:, 0] = np.where(bump, (-st.sb * f[U_N_PREV] - f[COEF0] * sig) / f[COEF1], 0.0)
+        mask |= bump
+    want = (target - sig.reshape(-1, 1) * st.dd) @ st.cd_inv_t
+    for c in range(st.order):
+        v[:, x0 + c] = np.where(mask, want[:, c], v[:, x0 + c])
+    st.b[FRESH] = False
+    st.i[ANY_FRESH] = 0
+    redo(v, st.M, out, f, st.i, st.sb)
+
+
+@jit.kernel
+def step(st, t, y, decay, r, u_out, sig_out):
+    """One sample at time t: the command into ``st.u`` and ``u_out`` (N,), the signals into ``st.sig``
+    and ``sig_out`` (6, N) (the role ``control`` of the compiled loop).
+
+    With ``st.i[LOAD]`` the input v_in = [y | f | r] is written first (:func:`load`), else it is
+    already in ``st.v``; ``decay`` is e^{-alpha (t - t0)} per element (the modified surface's d is
+    sigma(0) times it); with ``st.i[HAS_DRIFT]`` the known s w in ``st.f[DRIFT]`` is subtracted
+    from u_eq as (s w)/(s b).
+    """
+    v, out, f, b, flags, sb = st.v, st.out, st.f, st.b, st.i, st.sb
+    n_in = st.n_in
+    if flags[LOAD]:
+        load(v, out, st.fb0, flags, y, r, st.ny, st.nfb, st.extra0, st.has_r)
+    if not flags[STARTED]:
+        flags[STARTED] = 1
+        st.t0[0] = t
+        f[SIGMA0] = v[:, :n_in] @ st.es
+        f[S0M] = f[MODIFIED] * f[SIGMA0]
+    if st.any_modified:
+        v[:, n_in] = f[S0M] * decay
+    product(v, st.M, out)
+    if flags[HAS_DRIFT]:
+        out[:, 2] -= f[DRIFT] / sb
+    law, rho, eps = st.law, f[RHO], f[EPS]
+    x0, o = st.xi0, st.order
+    if law == SIGN:
+        u_n = -rho * np.sign(out[:, 1] * sb)
+        inside = b[FALSE]
+    elif law == SAT:
+        z = out[:, 1] * sb / eps
+        inside = np.abs(z) <= 1.0
+        if st.sat_reading == SAT_STANDARD:
+            u_n = -rho * np.minimum(np.maximum(z, -1.0), 1.0)  # sat(z); np.clip's wrapper costs 2x in numpy
+        elif st.sat_reading == SAT_GAIN:
+            u_n = -(rho / eps) * np.minimum(np.maximum(z, -1.0), 1.0)
+        else:  # constant: eq. (9) as printed
+            u_n = np.where(inside, -rho / eps, -rho * np.sign(z))
+    elif law == UDE1 or law == UDE2:
+        if flags[ANY_FRESH]:
+            restart(st, b[FRESH], b[FALSE], False)
+        u_n = -out[:, 3]
+        v[:, x0:x0 + o] = out[:, 4:4 + o]
+        inside = b[TRUE]
+    else:  # proposed, eq. (31)-(32)
+        g = out[:, 1] if st.all_gate_star else np.where(b[GATE_STAR], out[:, 1], out[:, 0])
+        gsb = g * sb
+        inside = np.abs(gsb) <= eps
+        all_inside = inside.all()
+        if not (all_inside and flags[ALL_INSIDE_PREV] != 0) or flags[ANY_FRESH]:
+            have_restart = flags[ANY_FRESH] != 0
+            entry = inside & ~b[INSIDE_PREV]
+            entered = entry & b[P_RESET]
+            rmask = b[FRESH] | entered if have_restart else entered
+            have_restart = have_restart or entered.any()
+            bump = entry & b[P_BUMPLESS]
+            have_bump = bump.any()
+            if have_restart or have_bump:
+                restart(st, rmask if have_restart else b[FALSE], bump, have_bump)
+        u_ude = -out[:, 3]
+        u_n = u_ude if all_inside else np.where(inside, u_ude, -rho * np.sign(gsb))
+        if all_inside or st.all_integrate:
+            v[:, x0:x0 + o] = out[:, 4:4 + o]
+        else:
+            hold = ~(inside | b[P_INTEGRATE])
+            for c in range(o):
+                v[:, x0 + c] = np.where(hold, v[:, x0 + c], out[:, 4 + c])
+        flags[ALL_INSIDE_PREV] = 1 if all_inside else 0
+    u, sig = st.u, st.sig
+    u[:] = out[:, 2] + u_n
+    b[INSIDE_PREV] = inside
+    f[U_N_PREV] = u_n
+    sig[0] = out[:, 0]
+    sig[1] = out[:, 1]
+    sig[2] = out[:, 2]
+    sig[3] = u_n
+    if o:
+        sig[4] = out[:, 3]
+    sig[5] = ~inside
+    flags[STEPS] += 1
+    u_out[:] = u
+    sig_out[:] = sig
+
+
+#: the controller's kernel state (arrays packed so that a compiled call passes few of them)
+SMCState = jit.state(
+    "SMCState",
+    "law sat_reading sb n_in ny nfb has_r extra0 xi0 order any_modified all_gate_star all_integrate "
+    "v M out es f b i t0 dd cd_inv_t fb0 u sig",
+    control=step)
+
+
+def product_matrix(self):
+    """(M, cols) of the controller ``self``: M (1 or N, nv, nout) of out = v @ M, v = [v_in | d | xi], with the
+    columns [sigma, sigma*, u_eq, e_lin, xi_next, extra]; cols names the slices of v and out."""
+    N, o, sb = self.batch, self.order, self.sb
+    E, drift, extra = self.inputs.error, self.inputs.drift, self.inputs.extra
+    n_in, m = E.shape[0], extra.shape[1]
+    Es = E @ self.s                      # sigma = v_in . Es
+    EsA = E @ self.sA + drift            # s A e + s w = v_in . EsA
+    nv, nout = n_in + 1 + o, 4 + o + m
+    cols = {"in": slice(0, n_in), "d": n_in, "xi": slice(n_in + 1, n_in + 1 + o),
+            "xi_next": slice(4, 4 + o), "extra": slice(4 + o, 4 + o + m)}
+    M = np.zeros((N, nv, nout))
+    M[:, :n_in, 0] = Es
+    M[:, :n_in, 1] = Es
+    M[:, n_in, 1] = -1.0                 # sigma* = sigma - d (eq. 21); d = 0 on the conventional surface
+    # u_eq = -(sb)^-1 (s A e + s w + alpha d + k sigma*) (eq. 7, 24, 31)
+    M[:, :n_in, 2] = -(EsA[None, :] + self.k[:, None] * Es[None, :]) / sb
+    M[:, n_in, 2] = -(self.alpha - self.k) / sb
+    if o:
+        gs, gx = self.ude_gain_sigma, self.ude_gain_state
+        ad, bd = self.chain.ad, self.chain.bd
+        M[:, :n_in, 3] = gs[:, None] * Es[None, :]        # UDE estimate, eq. (25)/(30)
+        M[:, n_in, 3] = -gs
+        M[:, n_in + 1:, 3] = gx
+        M[:, :n_in, 4:4 + o] = Es[:, None] * bd[None, :]  # xi_next = Ad xi + Bd sigma*
+        M[:, n_in, 4:4 + o] = -bd
+        M[:, n_in + 1:, 4:4 + o] = ad.T
+    if m:
+        M[:, :n_in, 4 + o:] = extra
+    return (np.ascontiguousarray(M[:1]) if np.all(M == M[:1]) else M), cols
+
+
+def new_state(self):
+    """(SMCState, cols) of the controller ``self`` (a SlidingModeController), arrays allocated once."""
+    N, o = self.batch, self.order
+    M, cols = product_matrix(self)
+    im = self.inputs
+    n_in, nout = im.error.shape[0], M.shape[2]
+    law = LAWS.index(self.config.law)
+    chain = self.chain
+    f = np.zeros((9, N))
+    f[MODIFIED], f[RHO], f[EPS] = self.modified, self._rho if self._rho is not None else 1.0, self.eps
+    if self.coef is not None:
+        f[COEF0], f[COEF1] = self.coef[:, 0], self.coef[:, 1]
+    b = np.zeros((8, N), dtype=bool)
+    b[GATE_STAR], b[P_INTEGRATE], b[P_RESET], b[P_BUMPLESS] = (self.gate_star, self.policy_integrate,
+                                                               self.policy_reset, self.policy_bumpless)
+    st = SMCState(
+        law=law, sat_reading=SAT_READINGS.index(self.config.sat_reading), sb=self.sb, n_in=n_in,
+        ny=n_in - im.feedback - int(im.reference), nfb=im.feedback, has_r=bool(im.reference),
+        extra0=4 + o, xi0=n_in + 1, order=o, any_modified=bool(self.modified.any()),
+        all_gate_star=bool(self.gate_star.all()), all_integrate=bool(self.policy_integrate.all()),
+        v=np.zeros((N, n_in + 1 + o)), M=M, out=np.zeros((N, nout)), es=im.error @ self.s, f=f, b=b,
+        i=np.zeros(6, dtype=np.int64), t0=np.zeros(1), dd=chain.dd if chain is not None else np.zeros(0),
+        cd_inv_t=np.ascontiguousarray(chain._cd_inv.T) if chain is not None else np.zeros((0, 0)),
+        fb0=np.zeros((N, im.feedback)), u=np.zeros(N), sig=np.zeros((len(SIGNAL_ROWS), N)))
+    return st, cols

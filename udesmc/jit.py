@@ -1,0 +1,205 @@
+"""Optional compilation of the closed loop's per-sample kernels with numba (the extra ``udesmc[fast]``).
+
+A *kernel* is a plain function of numpy arrays, written once with the part of
+numpy that numba compiles too (elementwise arithmetic, ``np.sign``,
+``np.minimum``, ``np.where``, comparisons, slicing, 2-D ``@``). Its data come
+in a *kernel state*: a namedtuple of arrays and numbers made by :func:`state`,
+which the component (plant, sensors, reference model, controller) owns and
+updates in place. The component's own methods call the kernel, so the kernel
+*is* the numpy path; when numba is installed, :func:`compile` turns a block
+function that calls the kernels (:mod:`udesmc.simulation.kernel`) into machine
+code, kernels included. Each kernel state class names the kernel of each
+*role* (``read``, ``advance``, ``measure``, ...) it provides
+(:func:`state`); the compiled block calls a role through :func:`role`, which
+numba resolves at compile time from the state's class.
+
+Nothing here imports numba before the compiled path is first used
+(:func:`compile`); ``UDESMC_JIT=0`` in the environment (or :func:`disabled`)
+keeps every run on the numpy path. Compiled code is cached on disk
+(``cache=True``) in :func:`cache_dir`, a folder named after a hash of numba's
+version and of the source of every module holding a kernel, so a changed
+kernel in any module is recompiled (numba itself checks only the file of the
+compiled function).
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import ctypes
+import hashlib
+import importlib.util
+import os
+import sys
+import threading
+import warnings
+from pathlib import Path
+
+#: environment switch: "0" keeps every run on the numpy path
+ENV_SWITCH = "UDESMC_JIT"
+#: environment override of the cache folder's parent
+ENV_CACHE = "UDESMC_CACHE_DIR"
+#: options of every compiled function: IEEE division (x / 0 = inf, as numpy), no bounds checks
+JIT_OPTIONS = {"error_model": "numpy"}
+
+_KERNELS: list = []                # functions marked with @kernel
+_COMPILED_FORMS: dict = {}         # function -> its implementation for numba (when numpy's form does not compile)
+_ROLES: dict = {}                  # state class -> {role: kernel}
+_STUBS: dict = {}                  # role -> dispatch stub
+_COMPILED: dict = {}               # function -> numba dispatcher
+_LOCK = threading.RLock()
+_state = {"built": False, "off": 0}
+
+
+def kernel(fn=None, *, compiled=None):
+    """Mark ``fn`` as a kernel: numba compiles it where a compiled function calls it.
+
+    ``compiled``: a second implementation for numba, for a primitive whose best
+    numpy form numba does not compile (a stacked matrix product); it must give
+    the same numbers (the tests compare both).
+    """
+    def mark(f):
+        _KERNELS.append(f)
+        if compiled is not None:
+            _COMPILED_FORMS[f] = compiled
+        return f
+    return mark(fn) if fn is not None else mark
+
+
+def state(name: str, fields: str, **roles):
+    """A namedtuple class for a kernel state, with the kernel of each role it provides."""
+    cls = collections.namedtuple(name, fields, module=sys._getframe(1).f_globals.get("__name__"))
+    _ROLES[cls] = dict(roles)
+    return cls
+
+
+def role(name: str, nargs: int):
+    """The function a compiled block calls for role ``name``: ``stub(state, a0, .., a{nargs-1})`` runs
+    the kernel that ``type(state)`` names for the role."""
+    if name not in _STUBS:
+        args = ", ".join(f"a{i}" for i in range(nargs))
+        ns = {"_ROLES": _ROLES}
+        exec(f"def role_{name}(st, {args}):\n    return _ROLES[type(st)][{name!r}](st, {args})\n", ns)
+        stub = ns[f"role_{name}"]
+        stub.nargs = nargs
+        _STUBS[name] = stub
+    return _STUBS[name]
+
+
+def c_call(fptr: int, a: int, b: int) -> None:
+    """Call the C function ``void f(void *, void *)`` at address ``fptr`` (ctypes here; a direct call compiled)."""
+    fn = _CFUNCS.get(fptr)
+    if fn is None:
+        fn = _CFUNCS[fptr] = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p)(fptr)
+    fn(int(a), int(b))
+
+
+_CFUNCS: dict = {}
+
+
+def available() -> bool:
+    """True when numba is importable and the compiled path is not switched off."""
+    if _state["off"] or os.environ.get(ENV_SWITCH, "1") == "0":
+        return False
+    return importlib.util.find_spec("numba") is not None
+
+
+@contextlib.contextmanager
+def disabled():
+    """Within this block every run takes the numpy path (as without numba)."""
+    with _LOCK:
+        _state["off"] += 1
+    try:
+        yield
+    finally:
+        with _LOCK:
+            _state["off"] -= 1
+
+
+def cache_dir() -> Path:
+    """The folder of the compiled kernels: ``$UDESMC_CACHE_DIR`` (default ``$XDG_CACHE_HOME/udesmc`` or
+    ``~/.cache/udesmc``) / ``numba-<hash>``, the hash over numba's version and every kernel module's source."""
+    import numba
+
+    digest = hashlib.sha256(numba.__version__.encode())
+    files = {Path(__file__)}
+    for fn in [*_KERNELS, *_COMPILED]:
+        mod = sys.modules.get(fn.__module__)
+        if getattr(mod, "__file__", None):
+            files.add(Path(mod.__file__))
+    for path in sorted(files):
+        digest.update(str(path.name).encode())
+        digest.update(path.read_bytes())
+    root = os.environ.get(ENV_CACHE) or os.path.join(os.environ.get("XDG_CACHE_HOME") or
+                                                     os.path.join(os.path.expanduser("~"), ".cache"), "udesmc")
+    return Path(root) / f"numba-{digest.hexdigest()[:16]}"
+
+
+def _build() -> None:
+    """Register every kernel, compiled form, role and c_call with numba (once)."""
+    if _state["built"]:
+        return
+    from llvmlite import ir
+    from numba import types
+    from numba.extending import intrinsic, overload, register_jitable
+
+    for fn in _KERNELS:
+        if fn in _COMPILED_FORMS:
+            impl = _COMPILED_FORMS[fn]
+            overload(fn, jit_options=JIT_OPTIONS, strict=False)(lambda *args, _impl=impl: _impl)
+        else:
+            register_jitable(**JIT_OPTIONS)(fn)
+
+    for name, stub in _STUBS.items():
+        _overload_role(overload, name, stub)
+
+    @intrinsic
+    def _call_pointer(typingctx, fptr, a, b):
+        sig = types.void(types.intp, types.intp, types.intp)
+
+        def codegen(context, builder, signature, args):
+            fnty = ir.FunctionType(ir.VoidType(), [ir.IntType(64), ir.IntType(64)])
+            fn = builder.inttoptr(args[0], fnty.as_pointer())
+            builder.call(fn, [args[1], args[2]])
+            return context.get_dummy_value()
+        return sig, codegen
+
+    @overload(c_call, jit_options=JIT_OPTIONS)
+    def _c_call(fptr, a, b):
+        return lambda fptr, a, b: _call_pointer(fptr, a, b)
+
+    _state["built"] = True
+
+
+def _overload_role(overload, name: str, stub) -> None:
+    def typer(st, *rest):
+        return _ROLES[st.instance_class][name]  # the kernel itself: no call layer in between
+
+    overload(stub, jit_options=JIT_OPTIONS, strict=False)(typer)
+
+
+def compile(fn):
+    """The numba dispatcher of ``fn`` (nopython, cached in :func:`cache_dir`), made on first use."""
+    with _LOCK:
+        if fn in _COMPILED:
+            return _COMPILED[fn]
+        import numba
+
+        _build()
+        _COMPILED[fn] = None  # its module joins the cache hash
+        folder = cache_dir()
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            cache = os.access(folder, os.W_OK)
+        except OSError:
+            cache = False
+        saved = numba.config.CACHE_DIR
+        numba.config.CACHE_DIR = str(folder) if cache else saved
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                disp = numba.njit(cache=cache, **JIT_OPTIONS)(fn)
+        finally:
+            numba.config.CACHE_DIR = saved
+        _COMPILED[fn] = disp
+        return disp
