@@ -64,7 +64,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from udesmc import errors
+from udesmc import errors, jit
 from udesmc.control.integrators import RULES as INTEGRATOR_RULES
 from udesmc.control.integrators import IntegratorChain
 from udesmc.control import smc_kernel as K
@@ -304,7 +304,7 @@ class SlidingModeController:
         self._alpha_uniform = float(self.alpha[0]) if np.all(self.alpha == self.alpha[0]) else None
         self._decay = np.zeros(self.batch)
         self._u, self._sig = self.kernel_state.u, self.kernel_state.sig
-        self._signals_at, self._signals = -1, {}
+        self._signals_at, self._signals, self._last, self._last_at = -1, {}, None, -1
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -351,8 +351,8 @@ class SlidingModeController:
         """The signals of the last step by name (``SIGNALS``; fresh arrays after each step)."""
         steps = int(self.kernel_state.i[K.STEPS])
         if self._signals_at != steps:
-            sig = self._sig.copy()
-            self._signals = {name: sig[i] for i, name in enumerate(K.SIGNAL_ROWS[:-1])}
+            sig = self._last if self._last_at == steps else self._sig.copy()  # a compiled run fills _sig
+            self._signals = dict(zip(K.SIGNAL_ROWS[:-1], sig))
             self._signals["branch"] = sig[-1] != 0.0  # BRANCH_OUTSIDE = 1 where outside
             self._signals_at = steps
         return self._signals
@@ -393,14 +393,16 @@ class SlidingModeController:
         st.i[K.HAS_DRIFT] = sigma_drift is not None
         if sigma_drift is not None:
             st.f[K.DRIFT] = sigma_drift
-        K.step(st, float(t), None, self.decay_at(t), None, self._u, self._sig)
-        return self._u.copy()
+        u, sig = np.empty(self.batch), np.empty((len(K.SIGNAL_ROWS), self.batch))  # fresh for `signals`
+        K.step(st, float(t), None, self.decay_at(float(t)), None, u, sig)
+        self._last, self._last_at = sig, int(st.i[K.STEPS])
+        return u
 
     def decay_at(self, t):
         """e^{-alpha (t - t0)} at time t (N,), or at the times of an array (M, N); t0 = t (or the
         first time) before the first step. Zeros when no element uses the modified surface."""
         st = self.kernel_state
-        scalar = np.ndim(t) == 0
+        scalar = isinstance(t, float) or np.ndim(t) == 0
         if not st.any_modified:
             return self._decay if scalar else np.zeros((len(t), self.batch))
         t0 = float(st.t0[0]) if st.i[K.STARTED] else (t if scalar else float(t[0]))
@@ -412,8 +414,8 @@ class SlidingModeController:
                 self._decay[:] = np.exp(-(a if a is not None else self.alpha) * (t - t0))
             return self._decay
         t = np.asarray(t, dtype=float)
-        if a is not None and self.batch == 1:
-            return np.array([[math.exp(-a * (tk - t0))] for tk in t.tolist()])
+        if a is not None and self.batch == 1:  # math.exp, as the step above (numpy's exp rounds otherwise)
+            return K.exp_each(-a * (t - t0), jit.compile(K._exp_each) if jit.available() else None)[:, None]
         if a is not None:
             return np.repeat(np.exp(-a * (t - t0))[:, None], self.batch, axis=1)
         return np.exp(-self.alpha[None, :] * (t[:, None] - t0))

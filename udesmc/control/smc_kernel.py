@@ -19,6 +19,8 @@ reference-model state, ``nfb`` columns) and r the reference (``has_r``).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from udesmc import jit
@@ -47,6 +49,21 @@ def _product_compiled(v, M, out):
     else:  # numba has no stacked matmul; a 2-D product per element gives the same numbers
         for i in range(v.shape[0]):
             out[i:i + 1] = v[i:i + 1] @ M[i]
+
+
+def _exp_each(x, out):
+    for i in range(x.shape[0]):
+        out[i] = math.exp(x[i])
+
+
+def exp_each(x, compiled=None):
+    """math.exp of every element of x (1-D), by ``compiled`` (the compiled :func:`_exp_each`) when given."""
+    out = np.empty_like(x)
+    if compiled is None:
+        out[:] = [math.exp(v) for v in x.tolist()]
+    else:
+        compiled(x, out)
+    return out
 
 
 @jit.kernel(compiled=_product_compiled)
