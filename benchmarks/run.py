@@ -1,29 +1,43 @@
 """Speed of the testbed, measured side by side in one process: ``python benchmarks/run.py --out bench.json``.
 
-Every figure is the median of ``--repeats`` timings (default 3) with
-``time.perf_counter``; the machine is shared, so the spread (min, max) is
-written too. Figures (keys of bench.json):
+The machine is shared and its load changes from second to second, so every
+ratio is taken from timings made back to back in this run (a raw timing, then
+the timing it is compared with), ``--repeats`` times (default 3): the key is
+the median of the pairs' ratios and ``*_pairs`` lists them all. Figures (keys
+of bench.json):
 
 raw_mujoco_steps_per_s
     ``mj_step`` of the default rig model (Sec. 6 plant, RK4, 0.1 ms) in C: one
     open-loop ``mujoco.rollout`` on the calling thread, no Python per step.
     The limit of one core. (``raw_mujoco_python_loop_steps_per_s``: the same
     steps called one by one from Python.)
-single_run_steps_per_s, controller_overhead_us_per_step
+single_run_steps_per_s, single_run_to_raw
     The default ``udesmc run`` scenario (N = 1, 1 physics step per control
-    period, 10 s = 100000 steps) through :func:`udesmc.simulation.rig.simulate_rig`.
-    The overhead is the closed loop's time per control step
-    minus the time of the plant's own stepping through the same plant object
-    (``plant.state`` + ``plant.advance`` at a fixed voltage): controller,
-    sensors and the loop's bookkeeping. (``controller_step_us``: the
-    controller's ``step`` alone.)
+    period, 10 s = 100000 steps) through :func:`udesmc.simulation.rig.simulate_rig`
+    (the loop and the derived signals), as ``udesmc run`` runs it: compiled when
+    numba is installed (``compiled_loop``). ``single_run_to_raw``: its steps/s over
+    the raw steps/s of the pair. (``single_run_numpy_to_raw``: the same with the
+    compiled path switched off, one pair.)
+controller_overhead_us_per_step
+    The closed loop's time per control step minus the time of the plant's own
+    stepping in the same engine (the compiled ``read`` + ``advance`` of the plant's
+    kernel at a fixed voltage, or ``plant.state`` + ``plant.advance`` without numba):
+    controller, sensors, reference model and the loop's bookkeeping. Median of
+    pairs. (``loop_overhead_vs_raw_us_per_step``: the loop minus the raw step;
+    ``controller_step_us``: the controller's Python ``step`` alone.)
 batched_steps_per_s, batch_size, ratio_batched_to_raw
     The same scenario on ``BATCH`` plants sampled from the uncertainty set in
     one lockstep batch (``stepping="auto"``: ``mujoco.rollout`` on a
     persistent pool of one thread per core), physics steps of all plants per
-    second. The machine is shared, so each batched timing is paired with a raw
-    timing taken just before it; ``ratio_batched_to_raw`` is the median of the
-    pairs' ratios (both see the same load).
+    second, over the raw steps/s of the pair.
+montecarlo_efficiency
+    ``udesmc montecarlo --n 64`` (the default 10 s scenario, the controllers
+    proposed and sat, its report written to a temporary folder): plant-steps per
+    second over (raw steps/s x cores), the raw rate the mean of timings just
+    before and just after. (``montecarlo_cpu_efficiency``: raw CPU time per step
+    over the CPU time of all processes per plant-step, which the machine's
+    other load does not change; ``montecarlo_load_average``: the 1-minute load
+    before and after.)
 solve_ivp_speedup
     Sec. 5, the sat law of Table 1 (eps = 0.02, 0.2, 2; sinusoidal and
     sawtooth d: the 6 runs of the table) over the printed horizon 4 pi s.
@@ -35,9 +49,14 @@ solve_ivp_speedup
     The speed-up is the median ratio of back-to-back pairs of wall times
     (reference, ours). (``solve_ivp_speedup_single``:
     one run, N = 1, the eps = 0.02 sinusoidal case, at its own coarsest h.)
-rerun_overhead_fraction
-    Writing the single run's Rerun recording (``udesmc.recording``) as a
-    fraction of its simulation time.
+rerun_overhead_fraction, rrd_bytes_default_run
+    Writing the single run's Rerun recording as ``udesmc run`` writes it, as a
+    fraction of its simulation time, and the size of that ``run.rrd`` in bytes.
+
+``--scaling`` instead writes ``scaling`` (wall time of a 0.05 s run against
+the batch size N = 1 .. 1024 for the batched engine, on the compiled loop and
+on ``mujoco.rollout``, with the physics bound N x steps / raw steps/s on one
+core and on every core) into the JSON and the figure ``scaling.png`` next to it.
 """
 
 from __future__ import annotations
@@ -47,6 +66,7 @@ import json
 import math
 import os
 import platform
+import resource
 import statistics
 import sys
 import tempfile
@@ -58,11 +78,14 @@ import numpy as np
 from mujoco import rollout
 from scipy.integrate import solve_ivp
 
+from udesmc import jit
 from udesmc.control import ControllerConfig, SlidingModeController
 from udesmc.plants import UncertainLinearPlant
 from udesmc.scale.montecarlo import FACTORS, sample_factors
 from udesmc.signals import Disturbance, DisturbanceBank
+from udesmc.simulation import kernel as SK
 from udesmc.simulation import simulate_linear
+from udesmc.simulation.kernel import CompiledBody
 from udesmc.simulation.rig import simulate_rig
 from udesmc.testbed.config import TestbedConfig, apply_overrides
 from udesmc.reports import package_versions
@@ -71,6 +94,11 @@ from udesmc.testbed.scenario import build, recording_series, run_metrics
 BATCH = 256
 BATCH_T = 0.2        # s per plant in the batch (2000 steps x 256 plants)
 RAW_STEPS = 20000
+#: plants of the Monte Carlo timing (`udesmc montecarlo --n 64`)
+MC_N = 64
+#: batch sizes and run length of --scaling
+SCALING_N = (1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024)
+SCALING_T = 0.05
 #: Sec. 5 (experiments/section5.toml): plant, surface, gains
 S5 = dict(A=np.array([[0.0, 1.0], [-2.0, -3.0]]), b=np.array([0.0, 1.0]),
           dA=np.array([[0.0, 0.0], [-1.0, -2.0]]), db=np.array([0.0, -0.4]),
@@ -119,6 +147,22 @@ def bench_raw(repeats):
             "raw_mujoco_python_loop_steps_per_s": RAW_STEPS / pmed}
 
 
+def _plant_only_timer(plant, steps):
+    """A function timing ``steps`` control periods of the plant alone at 0 V in the engine the loop uses."""
+    x, u, d = np.zeros((plant.batch, 4)), np.zeros(plant.batch), np.zeros((plant.batch, 1))
+    state = plant.kernel() if jit.available() and hasattr(plant, "kernel") else None
+    if state is not None:
+        fn = jit.compile(_plant_steps)
+        return lambda: (plant.reset(), fn(state, steps, x, u, d))
+    return lambda: (plant.reset(), [(plant.state(x), plant.advance(u, d)) for _ in range(steps)])
+
+
+def _plant_steps(state, steps, x, u, d):
+    for _ in range(steps):
+        SK.read(state, x)
+        SK.advance(state, u, d)
+
+
 def bench_single(repeats):
     cfg = TestbedConfig()
     t_final = cfg.run.t_final
@@ -127,17 +171,23 @@ def bench_single(repeats):
     K = int(round(t_final / cfg.controller.sample_time))
     loop = lambda: simulate_rig(plant, ctrl, sens, dist, t_final, nominal=des.nominal,  # noqa: E731
                                 reference_model=parts.reference_model)
-    med, lo, hi, traj = timed(loop, repeats)
-
-    x, u, d = np.zeros((1, 4)), np.zeros(1), np.zeros((1, 1))  # d: (N, substeps)
-
-    def plant_only():
-        plant.reset()
-        for _ in range(K):
-            plant.state(x)
-            plant.advance(u, d)
-
-    pmed, _, _, _ = timed(plant_only, repeats)
+    compiled = CompiledBody.of(plant, sens, parts.reference_model, ctrl, getattr(ctrl, "kernel_signals", None))
+    loop()  # compiles or loads the compiled loop, outside the timings
+    plant_only = _plant_only_timer(plant, K)
+    plant_only()
+    _, _, raw = _raw_timer()
+    ratios, overheads, vs_raw, times, traj = [], [], [], [], None
+    for _ in range(repeats):
+        t_raw, _, _, _ = timed(raw, 1)
+        t_loop, _, _, traj = timed(loop, 1)
+        t_plant, _, _, _ = timed(plant_only, 1)
+        times.append(t_loop)
+        ratios.append((K / t_loop) / (RAW_STEPS / t_raw))
+        overheads.append((t_loop - t_plant) / K * 1e6)
+        vs_raw.append((t_loop / K - t_raw / RAW_STEPS) * 1e6)
+    with jit.disabled():
+        t_raw, _, _, _ = timed(raw, 1)
+        t_np, _, _, _ = timed(loop, 1)
     xm = np.zeros((1, 4))
 
     def controller_only():
@@ -145,10 +195,15 @@ def bench_single(repeats):
         for k in range(K):
             ctrl.step(k * cfg.controller.sample_time, xm)
 
-    cmed, _, _, _ = timed(controller_only, repeats)
-    return {"single_run_steps_per_s": K / med, "single_run_spread_steps_per_s": [K / hi, K / lo],
-            "single_run_plant_only_us_per_step": pmed / K * 1e6,
-            "controller_overhead_us_per_step": (med - pmed) / K * 1e6,
+    cmed, _, _, _ = timed(controller_only, 1)
+    med = statistics.median(times)
+    return {"single_run_steps_per_s": K / med, "single_run_spread_steps_per_s": [K / max(times), K / min(times)],
+            "single_run_to_raw": statistics.median(ratios), "single_run_to_raw_pairs": ratios,
+            "compiled_loop": compiled is not None,
+            "single_run_numpy_to_raw": (K / t_np) / (RAW_STEPS / t_raw),
+            "controller_overhead_us_per_step": statistics.median(overheads),
+            "controller_overhead_us_per_step_pairs": overheads,
+            "loop_overhead_vs_raw_us_per_step": statistics.median(vs_raw),
             "controller_step_us": cmed / K * 1e6}, (cfg, traj, med)
 
 
@@ -175,17 +230,114 @@ def bench_batched(repeats):
     return info
 
 
+def _default_recording(cfg, traj):
+    """The recording ``udesmc run`` writes for ``traj`` (through its own helper when it has one)."""
+    from udesmc.testbed import run as run_cmd
+
+    if hasattr(run_cmd, "run_recording"):
+        return run_cmd.run_recording(cfg, traj)
+    from udesmc.recording import RunRecording
+
+    return RunRecording(name=f"{cfg.plant.engine}/{run_cmd._law_name(cfg.controller.law)}", time=traj.t,
+                        series=recording_series(traj, 0), theta=traj.x[0, :, 0], alpha=traj.x[0, :, 1],
+                        scene_stride=cfg.run.scene_stride)
+
+
 def bench_rerun(single, repeats):
-    from udesmc.recording import RunRecording, write_recording
+    from udesmc.recording import write_recording
 
     cfg, traj, t_sim = single
-    rec = RunRecording(name="mujoco/proposed", time=traj.t, series=recording_series(traj, 0),
-                       theta=traj.x[0, :, 0], alpha=traj.x[0, :, 1],
-                       scene_stride=cfg.run.scene_stride)
+    rec = _default_recording(cfg, traj)
     with tempfile.TemporaryDirectory() as tmp:
-        med, _, _, _ = timed(lambda: write_recording(Path(tmp) / "run.rrd", [rec]), repeats)
+        path = Path(tmp) / "run.rrd"
+        med, _, _, _ = timed(lambda: write_recording(path, [rec]), repeats)
+        size = path.stat().st_size
     run_metrics(traj, cfg.plant.voltage_limit or None)  # part of a run, not of the recording
-    return {"rerun_overhead_fraction": med / t_sim, "rerun_write_s": med, "rerun_simulation_s": t_sim}
+    return {"rerun_overhead_fraction": med / t_sim, "rerun_write_s": med, "rerun_simulation_s": t_sim,
+            "rrd_bytes_default_run": size}
+
+
+def bench_montecarlo(n=MC_N):
+    """``udesmc montecarlo --n n`` (default controllers and scenario), raw timed just before and after."""
+    from udesmc.scale.montecarlo import montecarlo
+
+    cores = os.cpu_count() or 1
+    _, _, raw = _raw_timer()
+    load0 = os.getloadavg()[0]
+    c0 = time.process_time()
+    t_raw0, _, _, _ = timed(raw, 1)
+    raw_cpu = (time.process_time() - c0) / RAW_STEPS
+    cfg = TestbedConfig()
+    steps = 2 * n * int(round(cfg.run.t_final / cfg.controller.sample_time))  # proposed and sat
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    s0 = resource.getrusage(resource.RUSAGE_SELF)
+    with tempfile.TemporaryDirectory() as tmp:
+        t_mc, _, _, _ = timed(lambda: montecarlo(n=n, out=Path(tmp) / "mc"), 1)
+        with open(Path(tmp) / "mc" / "montecarlo.json") as fh:
+            res = json.load(fh)
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    s1 = resource.getrusage(resource.RUSAGE_SELF)
+    t_raw1, _, _, _ = timed(raw, 1)
+    cpu = sum(getattr(b, f) - getattr(a, f) for a, b in ((r0, r1), (s0, s1)) for f in ("ru_utime", "ru_stime"))
+    raw_rate = RAW_STEPS / ((t_raw0 + t_raw1) / 2)
+    return {"montecarlo_efficiency": (steps / t_mc) / (raw_rate * cores), "montecarlo_s": t_mc,
+            "montecarlo_plant_steps_per_s": steps / t_mc, "montecarlo_plant_steps": steps,
+            "montecarlo_raw_steps_per_s": [RAW_STEPS / t_raw0, RAW_STEPS / t_raw1],
+            "montecarlo_cpu_efficiency": raw_cpu * steps / cpu, "montecarlo_cpu_s": cpu,
+            "montecarlo_batch_size": res["batch_size"], "montecarlo_workers": res.get("workers"),
+            "montecarlo_load_average": [load0, os.getloadavg()[0]], "cores": cores}
+
+
+def bench_scaling(out_png, sizes=SCALING_N, t_final=SCALING_T):
+    """Wall time against the batch size for the compiled loop and for rollout, with the physics bound."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from udesmc.scale.montecarlo import FACTORS as F, sample_factors as sf
+
+    cores = os.cpu_count() or 1
+    _, _, raw = _raw_timer()
+    base = apply_overrides(TestbedConfig(), [f"run.t_final={t_final}"])
+    K = int(round(t_final / base.controller.sample_time))
+    rows = []
+    for n in sizes:
+        cfgs = [apply_overrides(base, [f"plant.uncertainty.{k}={float(v)!r}" for k, v in zip(F, f)])
+                for f in sf(n, seed=0)]
+        row = {"n": n, "plant_steps": n * K}
+        for engine in ("loop", "rollout"):
+            if engine == "loop" and not jit.available():
+                continue
+            if engine == "rollout" and n < 2:
+                continue
+            parts = build(cfgs, stepping=engine)
+            run = lambda: simulate_rig(parts.plant, parts.controller, parts.sensors, parts.disturbance,  # noqa: E731
+                                       t_final, nominal=parts.design.nominal, reference_model=parts.reference_model)
+            run() if n <= 64 else None  # warm (compiled code, thread pool) outside the timing
+            t_raw, _, _, _ = timed(raw, 1)
+            t_run, _, _, _ = timed(run, 1)
+            parts.plant.close()
+            row[f"{engine}_s"] = t_run
+            row[f"{engine}_bound_one_core_s"] = n * K * t_raw / RAW_STEPS
+        rows.append(row)
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    ns = np.array([r["n"] for r in rows], dtype=float)
+    for engine, label in (("loop", "compiled loop (one process)"), ("rollout", f"mujoco.rollout ({cores} threads)")):
+        pts = [(r["n"], r[f"{engine}_s"]) for r in rows if f"{engine}_s" in r]
+        if pts:
+            ax.loglog(*zip(*pts), "o-", label=label)
+    bound = np.array([r.get("loop_bound_one_core_s", r.get("rollout_bound_one_core_s")) for r in rows])
+    ax.loglog(ns, bound, "k--", lw=1, label="physics bound, one core (raw mj_step)")
+    ax.loglog(ns, bound / cores, "k:", lw=1, label=f"physics bound, {cores} cores")
+    ax.set_xlabel("plants in the batch N")
+    ax.set_ylabel(f"wall time of a {t_final:g} s run ({K} steps), s")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=120)
+    plt.close(fig)
+    return {"scaling": {"t_final_s": t_final, "steps": K, "cores": cores, "rows": rows, "figure": str(out_png)}}
 
 
 # --------------------------------------------------------------------------- Sec. 5
@@ -276,22 +428,35 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="bench.json")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--scaling", action="store_true", help="write the scaling figure and table instead")
+    ap.add_argument("--montecarlo-n", type=int, default=MC_N, help=f"plants of the Monte Carlo timing (default {MC_N})")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
-    res = {"machine": machine(), "versions": package_versions(), "repeats": args.repeats}
-    res.update(bench_raw(args.repeats))
-    single, run = bench_single(args.repeats)
-    res.update(single)
-    res.update(bench_batched(args.repeats))
-    res.update(bench_rerun(run, args.repeats))
-    res.update(bench_solve_ivp(args.repeats))
+    res = {"machine": machine(), "versions": package_versions(), "repeats": args.repeats,
+           "openblas_num_threads": os.environ.get("OPENBLAS_NUM_THREADS")}
+    if args.scaling:
+        res.update(bench_scaling(Path(args.out).with_name("scaling.png")))
+        keys = ()
+    else:
+        res.update(bench_raw(args.repeats))
+        single, run = bench_single(args.repeats)
+        res.update(single)
+        res.update(bench_batched(args.repeats))
+        res.update(bench_rerun(run, args.repeats))
+        res.update(bench_montecarlo(args.montecarlo_n))
+        res.update(bench_solve_ivp(args.repeats))
+        keys = ("raw_mujoco_steps_per_s", "single_run_steps_per_s", "single_run_to_raw",
+                "controller_overhead_us_per_step", "montecarlo_efficiency", "montecarlo_cpu_efficiency",
+                "batched_steps_per_s", "batch_size", "ratio_batched_to_raw", "solve_ivp_speedup",
+                "rerun_overhead_fraction", "rrd_bytes_default_run")
     res["machine"]["load_average_1min_end"] = os.getloadavg()[0]
     res["elapsed_s"] = time.perf_counter() - t0
     Path(args.out).write_text(json.dumps(res, indent=2) + "\n")
-    keys = ("raw_mujoco_steps_per_s", "single_run_steps_per_s", "controller_overhead_us_per_step",
-            "batched_steps_per_s", "batch_size", "ratio_batched_to_raw", "solve_ivp_speedup", "rerun_overhead_fraction")
     for k in keys:
         print(f"{k:34s} {res[k]:.4g}" if res[k] is not None else f"{k:34s} -")
+    if args.scaling:
+        for r in res["scaling"]["rows"]:
+            print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()))
     return 0
 
 

@@ -97,6 +97,27 @@ def c_call(fptr: int, a: int, b: int) -> None:
 _CFUNCS: dict = {}
 
 
+def get(views, i: int, k: int) -> float:
+    """Element k of array i of ``views``: a list of float64 arrays here; compiled, an int64 array of
+    their data addresses (:func:`addresses`), read without a Python object per array."""
+    return views[i][k]
+
+
+def put(views, i: int, k: int, value: float) -> None:
+    """Set element k of array i of ``views`` (see :func:`get`)."""
+    views[i][k] = value
+
+
+def addresses(arrays) -> "np.ndarray":
+    """The data addresses of C-contiguous float64 arrays, the compiled form of a list for :func:`get`."""
+    import numpy as np
+
+    for a in arrays:
+        if a.dtype != np.float64 or not a.flags.c_contiguous:
+            raise ValueError("jit.addresses takes C-contiguous float64 arrays")
+    return np.array([a.ctypes.data for a in arrays], dtype=np.int64)
+
+
 def available() -> bool:
     """True when numba is importable and the compiled path is not switched off."""
     if _state["off"] or os.environ.get(ENV_SWITCH, "1") == "0":
@@ -167,6 +188,27 @@ def _build() -> None:
     @overload(c_call, jit_options=JIT_OPTIONS)
     def _c_call(fptr, a, b):
         return lambda fptr, a, b: _call_pointer(fptr, a, b)
+
+    @intrinsic
+    def _load(typingctx, addr):
+        def codegen(context, builder, signature, args):
+            return builder.load(builder.inttoptr(args[0], ir.DoubleType().as_pointer()))
+        return types.float64(types.intp), codegen
+
+    @intrinsic
+    def _store(typingctx, addr, value):
+        def codegen(context, builder, signature, args):
+            builder.store(args[1], builder.inttoptr(args[0], ir.DoubleType().as_pointer()))
+            return context.get_dummy_value()
+        return types.void(types.intp, types.float64), codegen
+
+    @overload(get, jit_options=JIT_OPTIONS)
+    def _get(views, i, k):
+        return lambda views, i, k: _load(views[i] + 8 * k)
+
+    @overload(put, jit_options=JIT_OPTIONS)
+    def _put(views, i, k, value):
+        return lambda views, i, k, value: _store(views[i] + 8 * k, float(value))
 
     _state["built"] = True
 

@@ -32,11 +32,16 @@ def test_latin_hypercube_is_stratified_and_seeded():
     assert not np.array_equal(f, mc.sample_factors(n, seed=6))
 
 
-def test_batch_size_memory_cap():
-    assert mc.batch_size_for(apply_overrides(Config(), SHORT)) == mc.BATCH_SIZE
+def test_batch_size_follows_the_workers_and_the_memory_cap():
+    short = apply_overrides(Config(), SHORT)
+    assert mc.batch_size_for(short) == mc.BATCH_SIZE
+    assert mc.batch_size_for(short, n=64, workers=2) == 32  # every worker gets a batch
+    assert mc.batch_size_for(short, 8, n=64, workers=2) == 8  # the requested size is the most
     long = Config()  # 10 s at 0.1 ms: 100001 samples
     expected = mc.MEMORY_BUDGET_BYTES // (mc.BYTES_PER_PLANT_SAMPLE * 100001)
-    assert mc.batch_size_for(long) == expected < mc.BATCH_SIZE
+    assert mc.batch_size_for(long, keep_trajectories=True) == expected < mc.BATCH_SIZE
+    # online metrics keep the voltage and sigma of the window only: memory does not cap a batch of 64
+    assert mc.batch_size_for(long, keep_trajectories=False) == mc.BATCH_SIZE
 
 
 def test_end_to_end_small(tmp_path):
@@ -44,7 +49,8 @@ def test_end_to_end_small(tmp_path):
     assert main(["montecarlo", "--n", "4", "--seed", "2", "--controller", "proposed", "--controller", "sat",
                  "--batch-size", "3", "--out", str(out), *sum((["--set", s] for s in SHORT), [])]) == 0
     res = json.loads((out / "montecarlo.json").read_text())
-    assert res["n"] == 4 and res["batch_size"] == 3 and set(res["controllers"]) == {"proposed", "sat"}
+    expected = mc.batch_size_for(apply_overrides(Config(), SHORT), 3, n=4, workers=mc.workers_for())
+    assert res["n"] == 4 and res["batch_size"] == expected and set(res["controllers"]) == {"proposed", "sat"}
     assert res["specification"] == {"tracking_rms_max_rad": 0.025, "saturation_fraction_max": 0.05}
     for law, c in res["controllers"].items():
         assert len(c["runs"]) == 4
@@ -53,7 +59,7 @@ def test_end_to_end_small(tmp_path):
         assert c["worst_plant"]["index"] == int(np.argmax(rms))
         met = [r <= 0.025 and run["metrics"]["saturation_fraction"] <= 0.05 for r, run in zip(rms, c["runs"])]
         assert c["fraction_meeting_spec"] == pytest.approx(np.mean(met))
-    # batch of 3 + batch of 1 equal a single run of the worst plant (no mixing across the batch axis)
+    # the batches equal a single run of the worst plant (no mixing across the batch axis)
     c = res["controllers"]["sat"]
     worst = c["worst_plant"]
     cfg = apply_overrides(Config(), [*SHORT, 'controller.law="sat"'])
@@ -66,21 +72,60 @@ def test_end_to_end_small(tmp_path):
 
 
 def test_diverging_plant_is_isolated(monkeypatch):
-    real = mc.run_scenarios
+    real = mc.online.run_online
 
-    def fake(configs):
+    def fake(configs, **kw):
         if any(c.plant.uncertainty["link_inertia"] > 1.2 for c in configs):
             raise errors.SimulationDiverged(0.1, np.zeros(4))
-        return real(configs)
+        return real(configs, **kw)
 
-    monkeypatch.setattr(mc, "run_scenarios", fake)
-    res = mc.run_montecarlo(4, seed=1, controllers=("sat",), base=apply_overrides(Config(), SHORT))
+    monkeypatch.setattr(mc.online, "run_online", fake)
+    res = mc.run_montecarlo(4, seed=1, controllers=("sat",), base=apply_overrides(Config(), SHORT), workers=1)
     c = res["controllers"]["sat"]
     bad = [p["link_inertia"] > 1.2 for p in res["plants"]]
     assert c["diverged"] == sum(bad) >= 1
     assert [r["metrics"] is None for r in c["runs"]] == bad
     assert c["fraction_meeting_spec"] <= 1 - np.mean(bad)
     assert res["plants"][c["worst_plant"]["index"]]["link_inertia"] > 1.2
+
+
+def test_online_metrics_equal_the_full_trajectory_path():
+    """The metrics a batch computes online (no trajectory kept) are those of run_metrics on the full
+    trajectory of the same batch: counts, maxima and the window's spectra the same numbers, the
+    sums of squares added in the same order (rtol 1e-12 covers the per-block lumped uncertainty)."""
+    base = apply_overrides(Config(), ["run.t_final=0.4", "sensors.encoder_counts=4096",
+                                      "plant.computation_delay_samples=2"])
+    online = mc.run_montecarlo(3, seed=4, controllers=("proposed", "sat"), base=base, batch_size=3, workers=1)
+    full = mc.run_montecarlo(3, seed=4, controllers=("proposed", "sat"), base=base, batch_size=3, workers=1,
+                             keep_trajectories=True)
+    assert online["batch_size"] == full["batch_size"] == 3
+
+    def flat(d, prefix=""):
+        for k, v in d.items():
+            if isinstance(v, dict):
+                yield from flat(v, f"{prefix}{k}.")
+            else:
+                yield f"{prefix}{k}", v
+
+    for law in ("proposed", "sat"):
+        for a, b in zip(online["controllers"][law]["runs"], full["controllers"][law]["runs"]):
+            fa, fb = dict(flat(a["metrics"])), dict(flat(b["metrics"]))
+            assert fa.keys() == fb.keys()
+            for key in fa:
+                if fa[key] is None or fb[key] is None:
+                    assert fa[key] is fb[key], key
+                else:
+                    assert fa[key] == pytest.approx(fb[key], rel=1e-12, abs=1e-300), (law, key)
+            assert a["meets_spec"] == b["meets_spec"]
+
+
+def test_workers_give_the_numbers_of_one_process():
+    base = apply_overrides(Config(), SHORT)
+    one = mc.run_montecarlo(4, seed=3, controllers=("sat",), base=base, workers=1)
+    two = mc.run_montecarlo(4, seed=3, controllers=("sat",), base=base, workers=2)
+    assert one["batch_size"] == 4 and two["batch_size"] == 2 and two["workers"] == 2
+    rms = lambda r: [x["metrics"]["tracking_rms"]["x1"] for x in r["controllers"]["sat"]["runs"]]  # noqa: E731
+    np.testing.assert_allclose(rms(one), rms(two), rtol=1e-12)
 
 
 @pytest.mark.parametrize("args", [["--n", "0"], ["--controller", "pid"], ["--sampling", "sobol"],

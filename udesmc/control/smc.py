@@ -68,6 +68,7 @@ from udesmc import errors, jit
 from udesmc.control.integrators import RULES as INTEGRATOR_RULES
 from udesmc.control.integrators import IntegratorChain
 from udesmc.control import smc_kernel as K
+from udesmc.control.smc_kernel import InputMap
 
 LAWS = ("sign", "sat", "ude1", "ude2", "proposed")
 SURFACES = ("conventional", "modified")
@@ -235,7 +236,7 @@ class SlidingModeController:
     last step (fresh arrays after every step).
     """
 
-    def __init__(self, config: ControllerConfig, A, b, s, batch: int = 1, *, inputs: "InputMap | None" = None):
+    def __init__(self, config: ControllerConfig, A, b, s, batch: int = 1, *, inputs: InputMap | None = None):
         self.config = config
         A = np.asarray(A, dtype=float)
         n = A.shape[0] if A.ndim == 2 else -1
@@ -435,27 +436,3 @@ class SlidingModeController:
     def kernel_inputs(self, times: np.ndarray):
         """(decay (M, N), r (M, N)) at the samples ``times`` for the compiled loop (r: zeros)."""
         return self.decay_at(times), np.zeros((len(times), self.batch))
-
-
-@dataclass(frozen=True)
-class InputMap:
-    """How a controller's input vector v_in (N, n_in) feeds the sliding-mode law.
-
-    ``error`` (n_in, n): the law's state e = v_in @ error; ``drift`` (n_in,):
-    the known drift of sigma, s w = v_in @ drift; ``extra`` (n_in, m): further
-    linear outputs v_in @ extra computed in the same product (the next
-    reference-model state of the model-following form). v_in is laid out as
-    [y | f | r]: the controller's input y, then ``feedback`` columns f that
-    are the first ``feedback`` extra outputs of the previous sample, then the
-    reference r when ``reference`` (:func:`udesmc.control.smc_kernel.load_inputs`).
-    """
-
-    error: np.ndarray
-    drift: np.ndarray
-    extra: np.ndarray
-    feedback: int = 0
-    reference: bool = False
-
-    @classmethod
-    def identity(cls, n: int) -> "InputMap":
-        return cls(np.eye(n), np.zeros(n), np.zeros((n, 0)))

@@ -20,6 +20,7 @@ reference-model state, ``nfb`` columns) and r the reference (``has_r``).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -270,3 +271,27 @@ def new_state(self):
         cd_inv_t=np.ascontiguousarray(chain._cd_inv.T) if chain is not None else np.zeros((0, 0)),
         fb0=np.zeros((N, im.feedback)), u=np.zeros(N), sig=np.zeros((len(SIGNAL_ROWS), N)))
     return st, cols
+
+
+@dataclass(frozen=True)
+class InputMap:
+    """How a controller's input vector v_in (N, n_in) feeds the sliding-mode law.
+
+    ``error`` (n_in, n): the law's state e = v_in @ error; ``drift`` (n_in,):
+    the known drift of sigma, s w = v_in @ drift; ``extra`` (n_in, m): further
+    linear outputs v_in @ extra computed in the same product (the next
+    reference-model state of the model-following form). v_in is laid out as
+    [y | f | r]: the controller's input y, then ``feedback`` columns f that
+    are the first ``feedback`` extra outputs of the previous sample, then the
+    reference r when ``reference`` (:func:`udesmc.control.smc_kernel.load_inputs`).
+    """
+
+    error: np.ndarray
+    drift: np.ndarray
+    extra: np.ndarray
+    feedback: int = 0
+    reference: bool = False
+
+    @classmethod
+    def identity(cls, n: int) -> "InputMap":
+        return cls(np.eye(n), np.zeros(n), np.zeros((n, 0)))

@@ -62,11 +62,10 @@ def mujoco_read(st, out):
     """The true state [theta, alpha, theta', alpha'] of every plant into ``out`` (N, 4)."""
     iq, iv = st.iq, st.iv
     for i in range(out.shape[0]):
-        qpos, qvel = st.qpos[i], st.qvel[i]
-        out[i, 0] = qpos[iq]
-        out[i, 1] = qpos[iq + 1]
-        out[i, 2] = qvel[iv]
-        out[i, 3] = qvel[iv + 1]
+        out[i, 0] = jit.get(st.qpos, i, iq)
+        out[i, 1] = jit.get(st.qpos, i, iq + 1)
+        out[i, 2] = jit.get(st.qvel, i, iv)
+        out[i, 3] = jit.get(st.qvel, i, iv + 1)
 
 
 @jit.kernel
@@ -76,8 +75,8 @@ def mujoco_advance(st, voltage, disturbance):
     act, dof = st.act, st.dof
     for j in range(disturbance.shape[1]):
         for i in range(voltage.shape[0]):
-            st.ctrl[i][act] = voltage[i]
-            st.qfrc[i][dof] = disturbance[i, j] * st.tpv[i]
+            jit.put(st.ctrl, i, act, voltage[i])
+            jit.put(st.qfrc, i, dof, disturbance[i, j] * st.tpv[i])
             jit.c_call(st.fptr, st.models[i], st.datas[i])
 
 
@@ -207,13 +206,13 @@ class MujocoRig:
         return out
 
     def kernel(self):
-        """The kernel state of the compiled loop (the loop stepping; None with rollout)."""
+        """The kernel state of the compiled loop (the loop stepping; None with rollout): the arrays of
+        each MjData by address (:func:`udesmc.jit.get`); the plant keeps the MjData alive."""
         if self._kernel is None:
             return None
-        from numba.typed import List  # the compiled loop runs only with numba
-
         k = self._kernel
-        return k._replace(qpos=List(k.qpos), qvel=List(k.qvel), ctrl=List(k.ctrl), qfrc=List(k.qfrc))
+        return k._replace(qpos=jit.addresses(k.qpos), qvel=jit.addresses(k.qvel), ctrl=jit.addresses(k.ctrl),
+                          qfrc=jit.addresses(k.qfrc))
 
     n = 4
     state_names = STATE_NAMES

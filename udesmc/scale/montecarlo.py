@@ -9,12 +9,19 @@ class, as ``controller.law`` takes it) runs on the same plants
 (common random numbers), so differences between controllers are not
 sampling noise.
 
-Runs are made in batches of at most ``batch_size`` plants (one lockstep
-MuJoCo batch, :class:`udesmc.plants.rig.MujocoRig`), further capped so that
-one batch's trajectories stay under ``MEMORY_BUDGET_BYTES``; only the
-metrics of a batch are kept, unless ``keep_trajectories`` asks for decimated
-traces. A batch that diverges is split until the diverging plant is alone;
-it is recorded as diverged (it fails the specification).
+Runs are made in lockstep batches (:class:`udesmc.plants.rig.MujocoRig`)
+of at most ``batch_size`` plants, sized so that every core gets work
+(``n / workers`` plants per batch, ``workers`` = the core count) and run in
+that many worker processes (:func:`udesmc.parallel.map_or_serial`). With
+numba installed a batch runs on the compiled loop, its plants stepped one
+after the other by MuJoCo's ``mj_step`` (``stepping="loop"``); without it on
+``mujoco.rollout``. A batch computes its metrics online
+(:class:`udesmc.scale.online.OnlineMetrics`) and keeps no trajectory, so
+memory does not cap its size; with ``keep_trajectories`` it keeps the full
+trajectory (capped so that one batch stays under ``MEMORY_BUDGET_BYTES``)
+and returns decimated traces. A batch that diverges is split until the
+diverging plant is alone; it is recorded as diverged (it fails the
+specification).
 
 Writes ``montecarlo.json`` (specification, sampling, per-controller
 distribution summaries, the worst plant, the fraction meeting the
@@ -26,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,9 +41,11 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import qmc
 
-from udesmc import errors
+from udesmc import errors, jit
 from udesmc.control.registry import BUILTIN, controller_class, resolve_path
+from udesmc.parallel import map_or_serial
 from udesmc.reports import ReportWriter, figure, md_table
+from udesmc.scale import online
 from udesmc.testbed import config as cfgmod
 from udesmc.testbed.scenario import run_scenarios
 
@@ -46,12 +56,12 @@ SAMPLINGS = ("lhs", "random")
 #: the built-in names --controller takes; a user class is "package.module:Class" or "path/to/file.py:Class"
 CONTROLLERS = tuple(BUILTIN)
 DEFAULT_CONTROLLERS = ("proposed", "sat")
-#: plants per lockstep batch (rollout threads are busy from ~8 up; see docs/assumptions.md)
+#: most plants per lockstep batch (docs/assumptions.md, [perf])
 BATCH_SIZE = 64
-#: cap on one batch's trajectory memory; the batch shrinks for long runs
+#: cap on one batch's memory; the batch shrinks for long runs
 MEMORY_BUDGET_BYTES = 1 << 30
-#: trajectory + metric temporaries per plant and sample: 22 float64 signals and 2 bool make 178;
-#: the measured peak is about 300 (1.31 GB RSS for 41 plants x 100001 samples), plus headroom
+#: full trajectory + metric temporaries per plant and sample (keep_trajectories): 22 float64 signals and
+#: 2 bool make 178; the measured peak is about 300 (1.31 GB RSS for 41 plants x 100001 samples), plus headroom
 BYTES_PER_PLANT_SAMPLE = 384
 #: keep every TRACE_STRIDE-th sample of the traces when trajectories are kept
 TRACE_STRIDE = 10
@@ -114,13 +124,32 @@ def sample_factors(n: int, seed: int, sampling: str = "lhs", factors=FACTORS,
     return qmc.scale(unit, [1 - uncertainty] * d, [1 + uncertainty] * d)
 
 
-def batch_size_for(config: cfgmod.TestbedConfig, requested: int = BATCH_SIZE) -> int:
-    """Plants per batch: ``requested``, capped by ``MEMORY_BUDGET_BYTES`` for this run length."""
+def batch_size_for(config: cfgmod.TestbedConfig, requested: int = BATCH_SIZE, n: int | None = None,
+                   workers: int = 1, keep_trajectories: bool = True) -> int:
+    """Plants per batch: ``requested``, at most ``ceil(n / workers)`` (every worker gets a batch) and
+    capped by ``MEMORY_BUDGET_BYTES`` for this run length (online metrics keep
+    :data:`~udesmc.scale.online.BYTES_PER_PLANT_SAMPLE`, a full trajectory ``BYTES_PER_PLANT_SAMPLE``)."""
     if not isinstance(requested, (int, np.integer)) or requested < 1:
         raise errors.ConfigError(f"batch_size = {requested!r} is not allowed; allowed: an integer >= 1")
     samples = int(round(config.run.t_final / config.controller.sample_time)) + 1
-    cap = max(1, MEMORY_BUDGET_BYTES // (BYTES_PER_PLANT_SAMPLE * samples))
-    return int(min(requested, cap))
+    per_sample = BYTES_PER_PLANT_SAMPLE if keep_trajectories else online.BYTES_PER_PLANT_SAMPLE
+    cap = max(1, MEMORY_BUDGET_BYTES // (per_sample * samples))
+    share = requested if n is None else max(1, math.ceil(n / max(1, workers)))
+    return int(min(requested, cap, share))
+
+
+def workers_for(workers: int | None = None) -> int:
+    """Worker processes: ``workers``, or the core count."""
+    if workers is None:
+        return os.cpu_count() or 1
+    if not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise errors.ConfigError(f"workers = {workers!r} is not allowed; allowed: an integer >= 1")
+    return int(workers)
+
+
+def stepping() -> str:
+    """How a batch steps its MuJoCo plants: the compiled loop when numba is there, else "auto" (rollout)."""
+    return "loop" if jit.available() else "auto"
 
 
 def check_controllers(controllers) -> dict[str, str]:
@@ -152,7 +181,10 @@ def _run_batch(configs, keep: bool):
     """Metrics (None where diverged) and decimated traces of one batch; a
     diverging batch is split until the diverging plant is alone."""
     try:
-        res = run_scenarios(configs)
+        if keep:
+            res = run_scenarios(configs, stepping=stepping())
+        else:
+            return online.run_online(configs, stepping=stepping()), [None] * len(configs)
     except errors.SimulationDiverged:
         if len(configs) == 1:
             return [None], [None]
@@ -160,14 +192,31 @@ def _run_batch(configs, keep: bool):
         m1, t1 = _run_batch(configs[:half], keep)
         m2, t2 = _run_batch(configs[half:], keep)
         return m1 + m2, t1 + t2
-    traces = [None] * len(configs)
-    if keep:
-        tr = res.trajectory
-        traces = [{"t": tr.t[::TRACE_STRIDE], "y": tr.extra["z"][i, ::TRACE_STRIDE, 0],
-                   "y_m": tr.extra["z_m"][i, ::TRACE_STRIDE, 0], "voltage": tr.extra["voltage"][i, ::TRACE_STRIDE],
-                   **({"sigma": tr.signals["sigma"][i, ::TRACE_STRIDE]} if "sigma" in tr.signals else {})}
-                  for i in range(len(configs))]
+    tr = res.trajectory
+    traces = [{"t": tr.t[::TRACE_STRIDE], "y": tr.extra["z"][i, ::TRACE_STRIDE, 0],
+               "y_m": tr.extra["z_m"][i, ::TRACE_STRIDE, 0], "voltage": tr.extra["voltage"][i, ::TRACE_STRIDE],
+               **({"sigma": tr.signals["sigma"][i, ::TRACE_STRIDE]} if "sigma" in tr.signals else {})}
+              for i in range(len(configs))]
     return res.metrics, traces
+
+
+def warm_up(config: cfgmod.TestbedConfig) -> None:
+    """Load the compiled loop in this process (a 32-sample run of ``config``), so that forked workers
+    start with it instead of each loading it from the disk cache."""
+    if jit.available():
+        h = config.controller.sample_time
+        short = dataclasses.replace(config, run=dataclasses.replace(config.run, t_final=31 * h))
+        try:
+            online.run_online([short], stepping=stepping())
+        except errors.SimulationDiverged:
+            pass
+
+
+def _batch_task(item):
+    """One worker task: (controller index, batch start, configs, keep) -> (index, start, metrics, traces)."""
+    index, start, configs, keep = item
+    metrics, traces = _run_batch(configs, keep)
+    return index, start, metrics, traces
 
 
 def _metric(m: dict | None, key: str) -> float:
@@ -189,37 +238,38 @@ def _summary(values: np.ndarray) -> dict:
 
 def run_montecarlo(n: int = 64, seed: int = 0, controllers=DEFAULT_CONTROLLERS, base: cfgmod.TestbedConfig | None = None,
                    sampling: str = "lhs", spec: Specification | None = None, batch_size: int = BATCH_SIZE,
-                   keep_trajectories: bool = False, progress=None) -> dict:
+                   keep_trajectories: bool = False, progress=None, workers: int | None = None) -> dict:
     """Sample ``n`` plants and run each controller on all of them; returns the results dict.
 
     With ``keep_trajectories`` the dict also holds ``"traces"``: controller ->
-    list of decimated traces (t, y, y_m, voltage, sigma) per plant.
+    list of decimated traces (t, y, y_m, voltage, sigma) per plant. ``workers``:
+    processes (default: the core count; 1 runs every batch in this process).
     """
     base = base or cfgmod.TestbedConfig()
     spec = spec or Specification()
     laws = check_controllers(controllers)
     controllers = tuple(laws)
     factors = sample_factors(n, seed, sampling)
-    size = batch_size_for(base, batch_size)
+    workers = workers_for(workers)
+    size = batch_size_for(base, batch_size, n, workers, keep_trajectories)
     t0 = time.perf_counter()
-    runs, traces = {}, {}
-    done, total = 0, n * len(controllers)
-    for law in controllers:
-        runs[law], traces[law] = [], []
-        for start in range(0, n, size):
-            cfgs = [_plant_config(base, laws[law], f, FACTORS) for f in factors[start:start + size]]
-            m, tr = _run_batch(cfgs, keep_trajectories)
-            runs[law] += m
-            traces[law] += tr
-            done += len(cfgs)
-            if progress is not None:
-                progress(done / total)
+    tasks = [(i, start, [_plant_config(base, laws[law], f, FACTORS) for f in factors[start:start + size]],
+              keep_trajectories) for i, law in enumerate(controllers) for start in range(0, n, size)]
+    if workers > 1 and len(tasks) > 1:
+        warm_up(tasks[0][2][0])
+    results = map_or_serial(_batch_task, tasks, workers, progress=progress)
+    runs = {law: [None] * n for law in controllers}
+    traces = {law: [None] * n for law in controllers}
+    for i, start, m, tr in results:
+        law = controllers[i]
+        runs[law][start:start + len(m)] = m
+        traces[law][start:start + len(tr)] = tr
     out = {
         "n": n, "seed": seed, "sampling": sampling,
         "uncertainty_set": {"factors": list(FACTORS), "low": 1 - UNCERTAINTY, "high": 1 + UNCERTAINTY,
                             "distribution": "independent uniform per factor"},
         "specification": dataclasses.asdict(spec),
-        "batch_size": size, "base_config": base.to_dict(),
+        "batch_size": size, "workers": min(workers, len(tasks)), "base_config": base.to_dict(),
         "plants": [dict(zip(FACTORS, map(float, f))) for f in factors],
         "controllers": {}, "elapsed_s": time.perf_counter() - t0,
     }

@@ -34,9 +34,14 @@ a ``dask`` cluster must be able to read the same file at the same absolute path
 worker that cannot records the point as ``failed`` with the one-line reason
 (for example ``no file '/abs/path/pd.py'``).
 
-Each point is one task: a single run of the testbed scenario
-(:func:`udesmc.testbed.scenario.run_scenarios`) reduced to its metrics.
-Results are appended to ``DIR/results.jsonl`` as they arrive, one JSON object
+Points that differ only in values one lockstep batch can hold
+(``udesmc.testbed.scenario.PER_RUN``: the controller's numbers and options,
+the plant's uncertainty) run together: each task is one batch of such points
+(:func:`run_points`), at most ``udesmc.scale.montecarlo.BATCH_SIZE`` and
+about ``points / workers`` of them, so that every worker gets work, with the
+metrics computed online (:mod:`udesmc.scale.online`). A batch that diverges
+is split until the diverging point is alone; a point whose run raises is
+run alone again (a retry). Results are appended to ``DIR/results.jsonl`` as they arrive, one JSON object
 per line: ``id`` (a hash of the point), ``point``, ``status`` (``"ok"``,
 ``"diverged"`` or ``"failed"``), ``attempts``, ``metrics`` or ``error`` (and
 ``traceback`` when a user's controller raised), ``seconds``. A task that
@@ -70,8 +75,9 @@ import numpy as np
 from udesmc import errors
 from udesmc.control.registry import controller_class, resolve_path
 from udesmc.reports import jsonable
+from udesmc.scale import montecarlo, online
 from udesmc.testbed import config as cfgmod
-from udesmc.testbed.scenario import run_scenarios
+from udesmc.testbed.scenario import PER_RUN
 
 MODES = ("grid", "random")
 EXECUTORS = ("local", "dask")
@@ -192,14 +198,63 @@ def load_sweep(path) -> tuple[cfgmod.TestbedConfig, list[dict], int]:
 
 
 def run_point(base: cfgmod.TestbedConfig, point: dict) -> dict:
-    """One task: the metrics of one run at ``point`` (runs in a worker)."""
+    """One point alone: the metrics of one run at ``point`` (runs in a worker)."""
+    return run_points(base, [point])[0]
+
+
+def run_points(base: cfgmod.TestbedConfig, points: list[dict]) -> list:
+    """One task: the points (which differ only in per-run values) as one lockstep batch, metrics online.
+
+    Returns one record per point: ``{"status": "ok" or "diverged", "metrics", "seconds"}``; a
+    diverging batch is split until the diverging point is alone. When the batch raises, it is split
+    too; a single point that raises raises (the sweep retries it).
+    """
     t0 = time.perf_counter()
     try:
-        metrics = run_scenarios([apply_point(base, point)]).metrics[0]
-        status = "ok"
+        metrics = online.run_online([apply_point(base, p) for p in points], stepping=montecarlo.stepping())
     except errors.SimulationDiverged as exc:
-        metrics, status = {"diverged": str(exc)}, "diverged"
-    return {"status": status, "metrics": jsonable(metrics), "seconds": time.perf_counter() - t0}
+        if len(points) == 1:
+            return [{"status": "diverged", "metrics": {"diverged": str(exc)}, "seconds": time.perf_counter() - t0}]
+        half = len(points) // 2
+        return run_points(base, points[:half]) + run_points(base, points[half:])
+    except Exception:
+        if len(points) == 1:
+            raise
+        return [_attempt(base, p) for p in points]
+    seconds = (time.perf_counter() - t0) / len(points)
+    return [{"status": "ok", "metrics": jsonable(m), "seconds": seconds} for m in metrics]
+
+
+def _attempt(base, point) -> dict:
+    """The record of one point run alone, or {"status": "raised", ...} when its run raises."""
+    try:
+        return run_points(base, [point])[0]
+    except Exception as exc:  # noqa: BLE001 - the sweep retries it and records it
+        rec = {"status": "raised", "error": f"{type(exc).__name__}: {exc}"}
+        if isinstance(exc, errors.ControllerCodeError):
+            rec["traceback"] = exc.traceback_text
+        return rec
+
+
+def batch_key(config: cfgmod.TestbedConfig) -> str:
+    """Points with equal keys differ only in per-run values (``PER_RUN``) and can share a batch."""
+    data = config.to_dict()
+    for sec, name in PER_RUN:
+        data[sec].pop(name, None)
+    return json.dumps(data, sort_keys=True, default=str)
+
+
+def batches(base: cfgmod.TestbedConfig, todo: list, workers: int) -> list[list]:
+    """``todo`` ((id, point) pairs) grouped by :func:`batch_key`, each group cut into batches of about
+    ``len(group) / workers`` (at most ``BATCH_SIZE``), in the order of the points."""
+    groups: dict[str, list] = {}
+    for item in todo:
+        groups.setdefault(batch_key(apply_point(base, item[1])), []).append(item)
+    out = []
+    for group in groups.values():
+        size = max(1, min(montecarlo.BATCH_SIZE, -(-len(group) // max(1, workers))))
+        out += [group[i:i + size] for i in range(0, len(group), size)]
+    return out
 
 
 def read_results(path) -> dict[str, dict]:
@@ -248,14 +303,15 @@ def make_executor(kind: str = "local", workers: int | None = None, scheduler: st
 
 
 def run_sweep(base: cfgmod.TestbedConfig, points: list[dict], out, executor: cf.Executor,
-              retries: int = RETRIES, task=run_point, max_tasks: int | None = None) -> dict:
+              retries: int = RETRIES, task=None, max_tasks: int | None = None, workers: int | None = None) -> dict:
     """Run the points not yet finished in ``out/results.jsonl``; append results as they arrive.
 
-    ``task(base, point) -> {"status", "metrics", "seconds"}`` runs in the
-    executor; an exception there is retried up to ``retries`` times.
-    ``max_tasks`` stops after that many tasks have been submitted (a partial
-    run; rerunning resumes). Returns counts: ``total``, ``skipped``, ``ok``,
-    ``diverged``, ``failed``, ``submitted``.
+    By default each task is a batch of points (:func:`batches`, :func:`run_points`; ``workers``
+    sizes the batches, default the core count). ``task(base, point) -> {"status", "metrics",
+    "seconds"}`` instead runs one point per task. A task that raises (or a point whose run raises)
+    is retried up to ``retries`` times. ``max_tasks`` stops after that many points have been
+    submitted (a partial run; rerunning resumes). Returns counts: ``total``, ``skipped``, ``ok``,
+    ``diverged``, ``failed``, ``submitted`` (points).
     """
     out = errors.out_folder(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -273,6 +329,12 @@ def run_sweep(base: cfgmod.TestbedConfig, points: list[dict], out, executor: cf.
               "submitted": 0}
     if max_tasks is not None:
         todo = todo[:max_tasks]
+    if task is None:
+        groups = batches(base, todo, workers or os.cpu_count() or 1)
+        submit = lambda items: executor.submit(run_points, base, [pt for _, pt in items])  # noqa: E731
+    else:
+        groups = [[item] for item in todo]
+        submit = lambda items: executor.submit(_one, task, base, items[0][1])  # noqa: E731
     with path.open("a+") as fh:
         fh.seek(0, os.SEEK_END)
         if fh.tell() > 0:
@@ -285,29 +347,45 @@ def run_sweep(base: cfgmod.TestbedConfig, points: list[dict], out, executor: cf.
             fh.flush()
             os.fsync(fh.fileno())
 
+        def finish(pid, pt, attempt, res):
+            if res.get("status") == "raised":  # the point's own run raised inside a batch
+                if attempt <= retries:
+                    pending[submit([(pid, pt)])] = ([(pid, pt)], attempt + 1)
+                    return
+                rec = {"id": pid, "point": pt, "status": "failed", "attempts": attempt,
+                       **{k: v for k, v in res.items() if k != "status"}}
+            else:
+                rec = {"id": pid, "point": pt, "attempts": attempt, **res}
+            counts[rec["status"]] += 1
+            write(rec)
+
         pending = {}
-        for pid, pt in todo:
-            pending[executor.submit(task, base, pt)] = (pid, pt, 1)
-            counts["submitted"] += 1
+        for items in groups:
+            pending[submit(items)] = (items, 1)
+            counts["submitted"] += len(items)
         while pending:
             finished, _ = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
             for fut in finished:
-                pid, pt, attempt = pending.pop(fut)
+                items, attempt = pending.pop(fut)
                 try:
-                    res = fut.result()
+                    results = fut.result()
                 except Exception as exc:  # noqa: BLE001 - any task failure is retried, then recorded
                     if attempt <= retries:
-                        pending[executor.submit(task, base, pt)] = (pid, pt, attempt + 1)
+                        pending[submit(items)] = (items, attempt + 1)
                         continue
-                    rec = {"id": pid, "point": pt, "status": "failed", "attempts": attempt,
-                           "error": f"{type(exc).__name__}: {exc}"}
+                    rec = {"status": "raised", "error": f"{type(exc).__name__}: {exc}"}
                     if isinstance(exc, errors.ControllerCodeError):
                         rec["traceback"] = exc.traceback_text  # the user's code: keep where it failed
-                else:
-                    rec = {"id": pid, "point": pt, "attempts": attempt, **res}
-                counts[rec["status"]] += 1
-                write(rec)
+                    results = [rec] * len(items)
+                    attempt = retries + 1
+                for (pid, pt), res in zip(items, results):
+                    finish(pid, pt, attempt, res)
     return counts
+
+
+def _one(task, base, point) -> list:
+    """A per-point task as a batch of one."""
+    return [task(base, point)]
 
 
 def sweep(file, executor: str = "local", scheduler: str | None = None, workers: int | None = None,
@@ -317,5 +395,5 @@ def sweep(file, executor: str = "local", scheduler: str | None = None, workers: 
     out = Path(out) if out else Path("results") / f"sweep-{Path(file).stem}"
     errors.out_folder(out)
     with make_executor(executor, workers, scheduler) as pool:
-        counts = run_sweep(base, points, out, pool, retries)
+        counts = run_sweep(base, points, out, pool, retries, workers=workers)
     return out / RESULTS, counts

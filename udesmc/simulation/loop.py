@@ -48,7 +48,8 @@ BLOCK = 1024
 def closed_loop(plant, controller, t_final: float, *, sensors=None, disturbance=None, reference_model=None,
                 x0=None, delay_samples: int = 0, record: Collection[str] | None = None, decimate: int = 1,
                 state_limit: float = STATE_LIMIT, command_limit: float | None = None,
-                progress: Callable[[float], None] | None = None) -> Trajectory:
+                progress: Callable[[float], None] | None = None,
+                sink: Callable[[Trajectory, int], None] | None = None) -> Trajectory:
     """Run the N closed loops of ``plant`` and ``controller`` from t = 0 to ``t_final``.
 
     Parameters
@@ -80,6 +81,12 @@ def closed_loop(plant, controller, t_final: float, *, sensors=None, disturbance=
         checks the command only for non-finite values.
     progress : callable, optional
         Called with the fraction done after each block.
+    sink : callable, optional
+        ``sink(block, c0)`` after each block (after its divergence check): ``block`` a
+        Trajectory of the block's kept samples alone, every series whether ``record``
+        keeps it or not (views of the loop's buffers: copy what you keep), ``c0`` the
+        index of its first sample among the kept samples. With ``record=()`` a run
+        keeps nothing but what the sink keeps (metrics computed online).
 
     Returns
     -------
@@ -142,9 +149,10 @@ def closed_loop(plant, controller, t_final: float, *, sensors=None, disturbance=
                                      f"{', '.join(LOOP_SERIES)} and the controller's signals "
                                      f"({', '.join(name for name, _ in names_bool) or 'none'})")
         bufs = {name: np.zeros((block, N), dtype=bool if is_bool else float)
-                for name, is_bool in names_bool if wants(name)}
+                for name, is_bool in names_bool if wants(name) or sink is not None}
         for name, buf in bufs.items():
-            traj.signals[name] = np.zeros((N, kept), dtype=buf.dtype)
+            if wants(name):
+                traj.signals[name] = np.zeros((N, kept), dtype=buf.dtype)
         return bufs
 
     if compiled:
@@ -205,12 +213,19 @@ def closed_loop(plant, controller, t_final: float, *, sensors=None, disturbance=
             if traj.disturbance.shape[1] and dk is not None:
                 traj.disturbance[:, cols] = dk[:, rows]
             for name, buf in (sig_buf or {}).items():
-                traj.signals[name][:, cols] = buf[rows].T
+                if name in traj.signals:
+                    traj.signals[name][:, cols] = buf[rows].T
             if reference_model is not None:
                 if traj.extra["reference"].shape[1]:
                     traj.extra["reference"][:, cols] = rb[rows].T
                 if traj.extra["z_m"].shape[1]:
                     traj.extra["z_m"][:, cols] = zb[rows].transpose(1, 0, 2)
+            if sink is not None:
+                extra = {} if reference_model is None else {"reference": rb[rows].T, "z_m": zb[rows].transpose(1, 0, 2)}
+                sink(Trajectory(t=t_all[k0:k1][rows], x=xb[rows].transpose(1, 0, 2), u=ub[rows].T,
+                                disturbance=dk[:, rows] if dk is not None else np.zeros((N, cols.stop - cols.start)),
+                                signals={name: buf[rows].T for name, buf in (sig_buf or {}).items()}, extra=extra),
+                     cols.start)
             if progress is not None:
                 progress(k1 / samples)
     return traj

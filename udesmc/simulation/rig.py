@@ -27,7 +27,8 @@ from udesmc.simulation.trajectory import Trajectory
 
 def simulate_rig(plant, controller, sensors, disturbance, t_final: float, *, nominal: RigParameters,
                  reference_model=None, x0=None, progress: Callable[[float], None] | None = None,
-                 delay_samples: int = 0) -> Trajectory:
+                 delay_samples: int = 0, record=None,
+                 sink: Callable[[Trajectory, int], None] | None = None) -> Trajectory:
     """Run N closed loops of the rig ``plant`` (MujocoRig or AnalyticRig) under ``controller``.
 
     Parameters
@@ -48,6 +49,14 @@ def simulate_rig(plant, controller, sensors, disturbance, t_final: float, *, nom
     delay_samples : int
         The voltage computed at sample k is applied from sample k + delay_samples
         (0 V before the first one arrives).
+    record : collection of str, optional
+        What the returned trajectory keeps (:func:`~udesmc.simulation.loop.closed_loop`);
+        the derived series of the module docstring need ``x`` and ``u``.
+    sink : callable, optional
+        ``sink(block, c0)`` once per block: ``block`` a Trajectory of the samples
+        c0 .. c0 + K_block - 1 alone, with the ``extra`` of the module docstring
+        (see :func:`~udesmc.simulation.loop.closed_loop`); with ``record=()`` the run
+        keeps only what the sink keeps.
 
     Returns
     -------
@@ -55,20 +64,50 @@ def simulate_rig(plant, controller, sensors, disturbance, t_final: float, *, nom
         ``x`` is the true [theta, alpha, theta', alpha'], ``u`` the commanded
         voltage (as computed, before any delay); ``extra`` as in the module docstring.
     """
+    models = _Models(nominal, plant.params)  # the matrices once, not per block
+    hook = None
+    if sink is not None:
+        carry = np.zeros((plant.batch, delay_samples))  # the last commands of the previous block
+
+        def hook(block: Trajectory, c0: int) -> None:
+            applied = block.u
+            if delay_samples:
+                both = np.concatenate([carry, block.u], axis=1)
+                applied = both[:, :block.u.shape[1]]
+                carry[:] = both[:, both.shape[1] - delay_samples:]
+            _derive(block, applied, plant, models)
+            sink(block, c0)
+
     traj = closed_loop(plant, controller, t_final, sensors=sensors, disturbance=disturbance,
-                       reference_model=reference_model, x0=x0, delay_samples=delay_samples, progress=progress)
-    T = analytic.phase_variable_transform(nominal)
-    traj.extra["z"] = traj.x @ T.T
+                       reference_model=reference_model, x0=x0, delay_samples=delay_samples, progress=progress,
+                       record=record, sink=hook)
+    if traj.x.shape[1] == traj.t.size and traj.u.shape[1] == traj.t.size:
+        applied = traj.u
+        if delay_samples:
+            applied = np.zeros_like(traj.u)
+            applied[:, delay_samples:] = traj.u[:, :-delay_samples]
+        _derive(traj, applied, plant, models)
+    return traj
+
+
+class _Models:
+    """The nominal T, A_z, B_z and each true plant's (A_t, B_t) of :func:`lumped_uncertainty`."""
+
+    def __init__(self, nominal: RigParameters, true: Sequence[RigParameters]):
+        self.T = analytic.phase_variable_transform(nominal)
+        self.Az, Bz = analytic.phase_variable_model(nominal)
+        self.Bz = Bz[:, 0]
+        self.true = [analytic.theta_alpha_model(p) for p in true]
+
+
+def _derive(traj: Trajectory, applied: np.ndarray, plant, models: _Models) -> None:
+    """Add z, voltage, saturated and e_true (the module docstring) to ``traj.extra``."""
+    traj.extra["z"] = traj.x @ models.T.T
     lim = plant.input_limit
-    applied = traj.u
-    if delay_samples:
-        applied = np.zeros_like(traj.u)
-        applied[:, delay_samples:] = traj.u[:, :-delay_samples]
     volts = applied if lim is None else np.clip(applied, -lim, lim)
     traj.extra.update(voltage=volts,
                       saturated=np.zeros_like(traj.u, dtype=bool) if lim is None else np.abs(applied) > lim)
-    traj.extra["e_true"] = lumped_uncertainty(traj.x, traj.u, volts, traj.disturbance, nominal, plant.params)
-    return traj
+    traj.extra["e_true"] = _lumped(traj.x, traj.u, volts, traj.disturbance, models)
 
 
 def lumped_uncertainty(xta, u_cmd, v_applied, d, nominal: RigParameters, true: Sequence[RigParameters]) -> np.ndarray:
@@ -79,12 +118,13 @@ def lumped_uncertainty(xta, u_cmd, v_applied, d, nominal: RigParameters, true: S
     It includes the disturbance, the parameter error and the clamp V - u; it is
     the linear part only when the MuJoCo plant has extra physics switched on.
     """
-    T = analytic.phase_variable_transform(nominal)
-    Az, Bz = analytic.phase_variable_model(nominal)
-    Bz = Bz[:, 0]
+    return _lumped(xta, u_cmd, v_applied, d, _Models(nominal, true))
+
+
+def _lumped(xta, u_cmd, v_applied, d, m: _Models) -> np.ndarray:
+    T, Az, Bz = m.T, m.Az, m.Bz
     out = np.empty(u_cmd.shape)
-    for i, p in enumerate(true):
-        At, Bt = analytic.theta_alpha_model(p)
+    for i, (At, Bt) in enumerate(m.true):
         zdot = (xta[i] @ At.T + (v_applied[i] + d[i])[:, None] * Bt[:, 0]) @ T.T
         z = xta[i] @ T.T
         out[i] = (zdot[:, 3] - z @ Az[3] - Bz[3] * u_cmd[i]) / Bz[3]
