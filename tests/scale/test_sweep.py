@@ -9,6 +9,7 @@ import textwrap
 import threading
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 
+import numpy as np
 import pytest
 
 from udesmc.cli import main
@@ -76,6 +77,44 @@ def test_local_end_to_end_and_resume(sweep_file, tmp_path):
     recs = [json.loads(x) for i, x in enumerate(lines) if i != 3]
     assert sorted(r["id"] for r in recs) == sorted(sw.point_id(p, base) for p in points)  # each point exactly once
     assert all(r["status"] == "ok" and r["metrics"]["tracking_rms"]["x1"] > 0 for r in recs)
+
+
+def test_points_that_differ_in_per_run_values_share_a_batch(sweep_file):
+    """law x tau: tau is a per-run value, the law is not; one batch per law, split by the workers, and a
+    batch's metrics are those of its points run alone."""
+    base, points, _ = sw.load_sweep(sweep_file)
+    todo = [(sw.point_id(p, base), p) for p in points]
+    one = sw.batches(base, todo, workers=1)
+    assert [[p["controller.law"] for _, p in b] for b in one] == [["proposed", "proposed"], ["sat", "sat"]]
+    assert [len(b) for b in sw.batches(base, todo, workers=2)] == [1, 1, 1, 1]
+    batch = sw.run_points(base, [p for _, p in one[1]])
+    for (_, p), rec in zip(one[1], batch):
+        alone = sw.run_point(base, p)
+        assert rec["status"] == alone["status"] == "ok"
+        assert rec["metrics"]["tracking_rms"]["x1"] == pytest.approx(alone["metrics"]["tracking_rms"]["x1"], rel=1e-12)
+
+
+def test_a_diverging_point_is_isolated_in_its_batch(tmp_path, monkeypatch):
+    """One point of a batch diverges: the batch is split and that point alone is recorded as diverged."""
+    from udesmc import errors
+
+    real = sw.online.run_online
+
+    def fake(configs, **kw):
+        if any(c.controller.k > 100 for c in configs):
+            raise errors.SimulationDiverged(0.05, np.zeros(4))
+        return real(configs, **kw)
+
+    monkeypatch.setattr(sw.online, "run_online", fake)
+    path = _write(tmp_path, """
+[sweep]
+set = ["run.t_final=0.1"]
+[fields]
+"controller.k" = [5.0, 1e3, 3.0]
+""")
+    base, points, _ = sw.load_sweep(path)
+    assert len(sw.batches(base, [(sw.point_id(p, base), p) for p in points], workers=1)) == 1
+    assert [r["status"] for r in sw.run_points(base, points)] == ["ok", "diverged", "ok"]
 
 
 class Flaky:

@@ -1,0 +1,191 @@
+"""The compiled closed loop (numba) gives the numbers of the numpy path; without numba the loop falls back.
+
+Every component's per-sample logic is one kernel function (:mod:`udesmc.jit`):
+the components' methods run it with numpy, the compiled loop runs it compiled
+(:mod:`udesmc.simulation.kernel`). A failure of an equality test means the two
+disagree: a numpy construct that numba computes differently (a rounding, a
+different BLAS call) or a kernel that the compiled path calls with other data
+than the method does. Short runs (0.2 s, 2000 samples) of every law, option,
+sensor option and delay; the tolerance is the 1e-12 of the brief, and the two
+paths are in fact equal to the bit here.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from udesmc import jit
+from udesmc.control.model_following import ModelFollowingController
+from udesmc.control.smc import SAT_READINGS, ControllerConfig
+from udesmc.simulation.kernel import CompiledBody
+from udesmc.simulation.loop import closed_loop
+from udesmc.testbed.config import TestbedConfig as Config  # not "Test*": pytest would try to collect it
+from udesmc.testbed.config import apply_overrides
+from udesmc.testbed.scenario import build, run_scenarios
+
+numba = pytest.importorskip("numba", reason="the compiled path needs the extra udesmc[fast]")
+
+SHORT = ["run.t_final=0.2"]
+TOL = 1e-12
+
+
+def _assert_same(a, b):
+    for name in ("x", "u", "disturbance"):
+        np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=TOL, atol=1e-300, err_msg=name)
+    assert a.signals.keys() == b.signals.keys() and a.extra.keys() == b.extra.keys()
+    for name in a.signals:
+        np.testing.assert_allclose(b.signals[name], a.signals[name], rtol=TOL, atol=1e-300, err_msg=name)
+    for name in a.extra:
+        np.testing.assert_allclose(b.extra[name], a.extra[name], rtol=TOL, atol=1e-300, err_msg=name)
+
+
+def _both(configs):
+    parts = build(configs)
+    assert CompiledBody.of(parts.plant, parts.sensors, parts.reference_model, parts.controller,
+                           parts.controller.kernel_signals) is not None, "the compiled path is not taken"
+    with jit.disabled():
+        numpy_path = run_scenarios(configs).trajectory
+    return numpy_path, run_scenarios(configs).trajectory
+
+
+CASES = {
+    "proposed": [],
+    "sat": ['controller.law="sat"'],
+    "sign": ['controller.law="sign"'],
+    "ude1": ['controller.law="ude1"'],
+    "ude2": ['controller.law="ude2"'],
+    "gate_sigma_reset": ['controller.gate_variable="sigma"', 'controller.integrator_policy="reset"'],
+    "bumpless": ['controller.integrator_policy="bumpless"', "controller.eps=0.002"],
+    "integrate_order2": ['controller.integrator_policy="integrate"', "controller.ude_order=2"],
+    "encoder_noise": ["sensors.encoder_counts=4096", "sensors.noise_std_rad=1e-4"],
+    "highpass_encoder": ['sensors.velocity="highpass"', "sensors.encoder_counts=4096"],
+    "highpass_noise": ['sensors.velocity="highpass"', "sensors.noise_std_rad=1e-4"],
+    "delay3": ["plant.computation_delay_samples=3"],
+    "sign_delay_highpass": ['controller.law="sign"', "plant.computation_delay_samples=1", 'sensors.velocity="highpass"'],
+    "substeps2": ["plant.timestep=5e-5"],
+}
+
+
+@pytest.mark.parametrize("case", CASES, ids=list(CASES))
+def test_compiled_loop_equals_the_numpy_path(case):
+    a, b = _both([apply_overrides(Config(), SHORT + CASES[case])])
+    _assert_same(a, b)
+
+
+def test_compiled_loop_equals_the_numpy_path_for_a_batch_with_per_run_values():
+    """Per-run k, tau and policy make one product matrix per element (the stacked product)."""
+    base = apply_overrides(Config(), SHORT)
+    cfgs = [apply_overrides(base, [f"controller.k={k}", f"controller.tau={tau}", f"controller.alpha={al}",
+                                   f"plant.uncertainty.link_inertia={li}", f'controller.integrator_policy="{pol}"'])
+            for k, tau, al, li, pol in [(5.0, 1e-3, 5.0, 1.4, "freeze"), (3.0, 2e-3, 2.0, 1.2, "reset"),
+                                        (8.0, 5e-4, 5.0, 0.9, "bumpless")]]
+    assert build(cfgs).controller.engine.smc._M.shape[0] == 3
+    _assert_same(*_both(cfgs))
+
+
+@pytest.mark.parametrize("reading", SAT_READINGS)
+def test_compiled_loop_equals_the_numpy_path_for_every_sat_reading(reading):
+    cfg = apply_overrides(Config(), SHORT)
+    parts = build([cfg])
+    d = parts.design
+    law = ControllerConfig(law="sat", sat_reading=reading, k=5.0, rho=5.0, eps=5e-3 * d.sb * d.sb, sample_time=1e-4)
+    ctrl = ModelFollowingController(law, d.A, d.B, d.s, d.T, d.A_m, d.B_m, parts.reference_model.reference, batch=1)
+    run = lambda: closed_loop(parts.plant, ctrl, cfg.run.t_final, sensors=parts.sensors,  # noqa: E731
+                              disturbance=parts.disturbance, reference_model=parts.reference_model)
+    assert CompiledBody.of(parts.plant, parts.sensors, parts.reference_model, ctrl, ctrl.kernel_signals) is not None
+    with jit.disabled():
+        a = run()
+    _assert_same(a, run())
+
+
+def test_a_component_without_kernel_takes_the_numpy_path():
+    cfg = apply_overrides(Config(), SHORT)
+    parts = build([cfg], stepping="rollout")  # mujoco.rollout is called from Python
+    assert parts.plant.kernel() is None
+    assert CompiledBody.of(parts.plant, parts.sensors, parts.reference_model, parts.controller,
+                           parts.controller.kernel_signals) is None
+    parts.plant.close()
+    rho_fn = ControllerConfig(law="sign", rho=lambda x, t: 5.0, sample_time=1e-4)
+    d = build([cfg]).design
+    ctrl = ModelFollowingController(rho_fn, d.A, d.B, d.s, d.T, d.A_m, d.B_m, lambda t: 0.5)
+    assert ctrl.kernel() is None  # rho(x, t) is Python code
+
+
+def test_the_loop_falls_back_to_the_numpy_path_when_numba_is_switched_off(monkeypatch):
+    cfg = apply_overrides(Config(), SHORT)
+    compiled = run_scenarios([cfg]).trajectory
+    monkeypatch.setenv(jit.ENV_SWITCH, "0")
+    assert not jit.available()
+    parts = build([cfg])
+    assert CompiledBody.of(parts.plant, parts.sensors, parts.reference_model, parts.controller,
+                           parts.controller.kernel_signals) is None
+    _assert_same(compiled, run_scenarios([cfg]).trajectory)
+
+
+def test_without_numba_installed_a_run_uses_the_numpy_path(tmp_path):
+    """In a process where ``import numba`` fails, nothing imports it and the run gives the same numbers."""
+    script = f"""
+import sys, importlib.abc
+class NoNumba(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path, target=None):
+        if name == "numba" or name.startswith("numba."):
+            raise ImportError("no numba")
+sys.meta_path.insert(0, NoNumba())
+import importlib.util
+importlib.util.find_spec = (lambda f: (lambda name, *a: None if name.startswith("numba") else f(name, *a)))(
+    importlib.util.find_spec)
+import numpy as np
+from udesmc import jit
+from udesmc.testbed.config import TestbedConfig, apply_overrides
+from udesmc.testbed.scenario import run_scenarios
+assert not jit.available()
+traj = run_scenarios([apply_overrides(TestbedConfig(), {SHORT!r})]).trajectory
+assert "numba" not in sys.modules
+np.save({str(tmp_path / "u.npy")!r}, traj.u)
+"""
+    subprocess.run([sys.executable, "-c", script], check=True, env={**os.environ, jit.ENV_SWITCH: "1"})
+    compiled = run_scenarios([apply_overrides(Config(), SHORT)]).trajectory
+    np.testing.assert_allclose(np.load(tmp_path / "u.npy"), compiled.u, rtol=TOL, atol=1e-300)
+
+
+def test_address_access_reads_and_writes_the_arrays_themselves():
+    arrays = [np.arange(3.0), np.arange(3.0) + 10]
+    addr = jit.addresses(arrays)
+
+    def swap(views, out):
+        out[0] = jit.get(views, 1, 2)
+        jit.put(views, 0, 1, -1.0)
+
+    out = np.zeros(1)
+    swap(arrays, out)  # numpy: a list of arrays
+    assert out[0] == 12.0 and arrays[0][1] == -1.0
+    arrays[0][1] = 1.0
+    out[0] = 0.0
+    compiled = jit.compile(swap)
+    compiled(addr, out)  # compiled: their addresses
+    assert out[0] == 12.0 and arrays[0][1] == -1.0
+    with pytest.raises(ValueError, match="C-contiguous float64"):
+        jit.addresses([np.arange(6.0)[::2]])
+
+
+def test_a_kernel_change_moves_the_cache_folder(monkeypatch, tmp_path):
+    """The cache folder is named after the source of every kernel module: editing any kernel recompiles."""
+    monkeypatch.setenv(jit.ENV_CACHE, str(tmp_path))
+    before = jit.cache_dir()
+    assert before.parent == tmp_path and before.name.startswith("numba-")
+    fake = tmp_path / "k.py"
+    fake.write_text("x = 1\n")
+    mod = type(sys)("udesmc_fake_kernel_module")
+    mod.__file__ = str(fake)
+    monkeypatch.setitem(sys.modules, mod.__name__, mod)
+    fn = lambda: None  # noqa: E731
+    fn.__module__ = mod.__name__
+    monkeypatch.setattr(jit, "_KERNELS", [*jit._KERNELS, fn])
+    first = jit.cache_dir()
+    fake.write_text("x = 2\n")
+    assert first != before and jit.cache_dir() != first
