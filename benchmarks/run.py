@@ -89,7 +89,7 @@ from udesmc.simulation.kernel import CompiledBody
 from udesmc.simulation.rig import simulate_rig
 from udesmc.testbed.config import TestbedConfig, apply_overrides
 from udesmc.reports import package_versions
-from udesmc.testbed.scenario import build, recording_series, run_metrics
+from udesmc.testbed.scenario import build, run_metrics
 
 BATCH = 256
 BATCH_T = 0.2        # s per plant in the batch (2000 steps x 256 plants)
@@ -230,24 +230,12 @@ def bench_batched(repeats):
     return info
 
 
-def _default_recording(cfg, traj):
-    """The recording ``udesmc run`` writes for ``traj`` (through its own helper when it has one)."""
-    from udesmc.testbed import run as run_cmd
-
-    if hasattr(run_cmd, "run_recording"):
-        return run_cmd.run_recording(cfg, traj)
-    from udesmc.recording import RunRecording
-
-    return RunRecording(name=f"{cfg.plant.engine}/{run_cmd._law_name(cfg.controller.law)}", time=traj.t,
-                        series=recording_series(traj, 0), theta=traj.x[0, :, 0], alpha=traj.x[0, :, 1],
-                        scene_stride=cfg.run.scene_stride)
-
-
 def bench_rerun(single, repeats):
     from udesmc.recording import write_recording
+    from udesmc.testbed.run import run_recording
 
     cfg, traj, t_sim = single
-    rec = _default_recording(cfg, traj)
+    rec = run_recording(cfg, traj)  # what `udesmc run` records (run.record_rate_hz, run.scene_rate_hz)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "run.rrd"
         med, _, _, _ = timed(lambda: write_recording(path, [rec]), repeats)

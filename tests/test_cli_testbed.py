@@ -42,14 +42,15 @@ def udesmc(*args, cwd=None):
 # --------------------------------------------------------------------------- udesmc run
 def test_udesmc_run_end_to_end_prints_the_rerun_command(tmp_path):
     """`udesmc run --out DIR --set ...` exits 0, writes run.rrd and summary.json, and the
-    printed summary contains `rerun DIR/run.rrd`; the recording has 2501 samples per series."""
+    printed summary contains `rerun DIR/run.rrd`; the recording has every 5th of the 2501
+    samples per series (1 kHz of the 5 kHz loop)."""
     out = tmp_path / "run"
     proc = udesmc("run", "--out", str(out), *sets(*SHORT), cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert f"rerun {out / 'run.rrd'}" in proc.stdout
     assert sorted(p.name for p in out.iterdir()) == ["run.rrd", "summary.json"]
     counts = read_recording_summary(out / "run.rrd")
-    assert counts["plant/x1"] == counts["control/voltage"] == 2501
+    assert counts["tracking/y"] == counts["control/voltage"] == 501
     summary = json.loads((out / "summary.json").read_text())
     assert summary["config"]["run"]["t_final"] == 0.5
     assert "Traceback" not in proc.stderr
@@ -86,7 +87,7 @@ def test_toml_round_trip_of_a_full_config(tmp_path):
         "plant.engine=analytic", "plant.uncertainty.spring_stiffness=1.2", "plant.voltage_limit=12.5",
         "sensors.encoder_counts=4096", "sensors.velocity=highpass", "controller.law=sat",
         "controller.sliding_poles=[-5, -6, -7]", "reference.kind=square", "disturbance.amplitude=1.5",
-        "run.t_final=0.5", "run.scene_stride=5"])
+        "run.t_final=0.5", "run.scene_rate_hz=50", "run.record_rate_hz=0", "run.deflection_gain=1"])
     path = tmp_path / "full.toml"
     path.write_text(to_toml(cfg))
     assert cfgmod.load_toml(path) == cfg
@@ -153,7 +154,7 @@ def test_config_error_through_the_executable_has_no_traceback(tmp_path):
 @pytest.mark.parametrize("item", ["controller.law=foo", "controller.k=-1", "controller.tau=0"])
 def test_controller_value_errors_name_the_config_key(item, tmp_path, capsys):
     """A bad controller value is exit 2 with one line naming the key as the user wrote it
-    (`controller.law`, not the internal `law`): STYLE habit 7, the parameter's name."""
+    (`controller.law`, not the internal `law`)."""
     rc = cli.main(["run", "--out", str(tmp_path / "out"), "--set", item])
     err = capsys.readouterr().err.splitlines()
     assert rc == 2 and len(err) == 1
@@ -186,7 +187,7 @@ def test_diverging_run_exits_3_with_one_line_and_no_nan_written(tmp_path, capsys
 # --------------------------------------------------------------------------- reproduce section6 --quick
 @pytest.fixture(scope="module")
 def section6(tmp_path_factory):
-    """`udesmc reproduce section6 --quick --out DIR`, once for this module (about 25 s)."""
+    """`udesmc reproduce section6 --quick --out DIR`, once for this module (its slowest part)."""
     out = tmp_path_factory.mktemp("section6")
     proc = udesmc("reproduce", "section6", "--quick", "--out", str(out), cwd=out)
     assert proc.returncode == 0, proc.stderr
@@ -206,7 +207,7 @@ def test_section6_writes_its_files(section6):
     assert {"section6.json", "section6.md", "section6.rrd"} <= printed
 
 
-def test_section6_json_has_the_keys_and_run_names_of_issue_4(section6):
+def test_section6_json_has_the_top_level_keys_six_runs_and_finite_metrics(section6):
     """Top level "assumptions", "runs", "claims"; the six runs (2 plants x (2 taus + sat)), each
     with plant, controller, tau, tracking_rms x1..x4, max_abs_control, saturation_fraction and
     the chatter metrics, all finite."""

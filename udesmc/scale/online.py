@@ -1,7 +1,7 @@
 """Run metrics computed while a batch runs, so that a batch keeps no trajectory.
 
-:class:`OnlineMetrics` is a sink of :func:`udesmc.simulation.rig.simulate_rig`:
-it takes each block of samples as the loop hands it over and keeps only what
+:class:`OnlineMetrics` is an ``on_block`` callback of
+:func:`udesmc.simulation.rig.simulate_rig`: it takes each block of samples as the loop hands it over and keeps only what
 the metrics of :func:`udesmc.testbed.scenario.run_metrics` need: sums of
 squares for the tracking RMS, maxima, counts, and the applied voltage and sigma
 over the chatter window (the spectral metrics need the whole window). Memory:
@@ -58,8 +58,8 @@ class OnlineMetrics:
         self.has = {"sigma": False, "branch": False, "e_hat": False}
         self.seen = 0
 
-    def __call__(self, block, c0: int) -> None:
-        """Take the samples c0 .. c0 + B - 1 (a block Trajectory with z, z_m, voltage, saturated, e_true)."""
+    def __call__(self, block, c0: int, c1: int) -> None:
+        """Take the samples c0 .. c1 - 1 (a block Trajectory with z, z_m, voltage, saturated, e_true)."""
         B = block.u.shape[1]
         err = block.extra["z"] - block.extra["z_m"]
         # the running sum as the first row: numpy then adds the rows in the order a reduction over
@@ -115,7 +115,7 @@ def run_online(configs, stepping: str = "auto", base_dir=None) -> list[dict]:
     try:
         simulate_rig(parts.plant, parts.controller, parts.sensors, parts.disturbance, cfg.run.t_final,
                      nominal=parts.design.nominal, reference_model=parts.reference_model,
-                     delay_samples=cfg.plant.computation_delay_samples, record=(), sink=acc)
+                     delay_samples=cfg.plant.computation_delay_samples, record=(), on_block=acc)
     finally:
         parts.plant.close()
     return acc.result()

@@ -17,7 +17,7 @@ Per control sample k (t_k = k h):
 
 The loop writes each sample into preallocated time-major block buffers and
 moves whole blocks into the :class:`Trajectory`; it prints and logs nothing
-(``progress`` is called once per block).
+(``progress`` and ``on_block`` are called once per block, never per sample).
 
 Divergence policy (the same for every plant): after each block the recorded
 states (and commands) are checked, and the first sample with a non-finite
@@ -49,7 +49,7 @@ def closed_loop(plant, controller, t_final: float, *, sensors=None, disturbance=
                 x0=None, delay_samples: int = 0, record: Collection[str] | None = None, decimate: int = 1,
                 state_limit: float = STATE_LIMIT, command_limit: float | None = None,
                 progress: Callable[[float], None] | None = None,
-                sink: Callable[[Trajectory, int], None] | None = None) -> Trajectory:
+                on_block: Callable[[Trajectory, int, int], None] | None = None) -> Trajectory:
     """Run the N closed loops of ``plant`` and ``controller`` from t = 0 to ``t_final``.
 
     Parameters
@@ -81,12 +81,12 @@ def closed_loop(plant, controller, t_final: float, *, sensors=None, disturbance=
         checks the command only for non-finite values.
     progress : callable, optional
         Called with the fraction done after each block.
-    sink : callable, optional
-        ``sink(block, c0)`` after each block (after its divergence check): ``block`` a
-        Trajectory of the block's kept samples alone, every series whether ``record``
-        keeps it or not (views of the loop's buffers: copy what you keep), ``c0`` the
-        index of its first sample among the kept samples. With ``record=()`` a run
-        keeps nothing but what the sink keeps (metrics computed online).
+    on_block : callable, optional
+        ``on_block(block, c0, c1)`` after each block (after its divergence check):
+        ``block`` a Trajectory of the kept samples ``c0 .. c1 - 1`` alone, with every
+        series whether ``record`` keeps it or not. Its arrays are views of the loop's
+        buffers, overwritten by the next block: copy what you keep. With ``record=()``
+        a run keeps nothing but what ``on_block`` keeps (metrics computed online).
 
     Returns
     -------
@@ -149,7 +149,7 @@ def closed_loop(plant, controller, t_final: float, *, sensors=None, disturbance=
                                      f"{', '.join(LOOP_SERIES)} and the controller's signals "
                                      f"({', '.join(name for name, _ in names_bool) or 'none'})")
         bufs = {name: np.zeros((block, N), dtype=bool if is_bool else float)
-                for name, is_bool in names_bool if wants(name) or sink is not None}
+                for name, is_bool in names_bool if wants(name) or on_block is not None}
         for name, buf in bufs.items():
             if wants(name):
                 traj.signals[name] = np.zeros((N, kept), dtype=buf.dtype)
@@ -220,12 +220,12 @@ def closed_loop(plant, controller, t_final: float, *, sensors=None, disturbance=
                     traj.extra["reference"][:, cols] = rb[rows].T
                 if traj.extra["z_m"].shape[1]:
                     traj.extra["z_m"][:, cols] = zb[rows].transpose(1, 0, 2)
-            if sink is not None:
+            if on_block is not None and cols.stop > cols.start:
                 extra = {} if reference_model is None else {"reference": rb[rows].T, "z_m": zb[rows].transpose(1, 0, 2)}
-                sink(Trajectory(t=t_all[k0:k1][rows], x=xb[rows].transpose(1, 0, 2), u=ub[rows].T,
-                                disturbance=dk[:, rows] if dk is not None else np.zeros((N, cols.stop - cols.start)),
-                                signals={name: buf[rows].T for name, buf in (sig_buf or {}).items()}, extra=extra),
-                     cols.start)
+                on_block(Trajectory(t=t_all[k0:k1][rows], x=xb[rows].transpose(1, 0, 2), u=ub[rows].T,
+                                    disturbance=dk[:, rows] if dk is not None else np.zeros((N, cols.stop - cols.start)),
+                                    signals={name: buf[rows].T for name, buf in (sig_buf or {}).items()}, extra=extra),
+                         cols.start, cols.stop)
             if progress is not None:
                 progress(k1 / samples)
     return traj

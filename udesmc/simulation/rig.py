@@ -28,7 +28,7 @@ from udesmc.simulation.trajectory import Trajectory
 def simulate_rig(plant, controller, sensors, disturbance, t_final: float, *, nominal: RigParameters,
                  reference_model=None, x0=None, progress: Callable[[float], None] | None = None,
                  delay_samples: int = 0, record=None,
-                 sink: Callable[[Trajectory, int], None] | None = None) -> Trajectory:
+                 on_block: Callable[[Trajectory, int, int], None] | None = None) -> Trajectory:
     """Run N closed loops of the rig ``plant`` (MujocoRig or AnalyticRig) under ``controller``.
 
     Parameters
@@ -51,12 +51,12 @@ def simulate_rig(plant, controller, sensors, disturbance, t_final: float, *, nom
         (0 V before the first one arrives).
     record : collection of str, optional
         What the returned trajectory keeps (:func:`~udesmc.simulation.loop.closed_loop`);
-        the derived series of the module docstring need ``x`` and ``u``.
-    sink : callable, optional
-        ``sink(block, c0)`` once per block: ``block`` a Trajectory of the samples
-        c0 .. c0 + K_block - 1 alone, with the ``extra`` of the module docstring
-        (see :func:`~udesmc.simulation.loop.closed_loop`); with ``record=()`` the run
-        keeps only what the sink keeps.
+        its derived series (the module docstring) need ``x`` and ``u``. ``()``: nothing
+        (what ``on_block`` takes is all that is kept).
+    on_block : callable, optional
+        ``on_block(block, c0, c1)`` once per block of the loop, ``block`` a Trajectory of
+        the samples c0 .. c1 - 1 alone (its own arrays) with the ``extra`` of the module
+        docstring (for streaming a run while it is simulated, or metrics computed online).
 
     Returns
     -------
@@ -66,28 +66,38 @@ def simulate_rig(plant, controller, sensors, disturbance, t_final: float, *, nom
     """
     models = _Models(nominal, plant.params)  # the matrices once, not per block
     hook = None
-    if sink is not None:
-        carry = np.zeros((plant.batch, delay_samples))  # the last commands of the previous block
+    if on_block is not None:
+        carry = np.zeros((plant.batch, delay_samples))  # the last commands of the block before
 
-        def hook(block: Trajectory, c0: int) -> None:
+        def hook(view: Trajectory, c0: int, c1: int) -> None:
+            block = Trajectory(view.t.copy(), view.x.copy(), view.u.copy(), view.disturbance.copy(),
+                               signals={k: v.copy() for k, v in view.signals.items()},
+                               extra={k: v.copy() for k, v in view.extra.items()})
             applied = block.u
             if delay_samples:
                 both = np.concatenate([carry, block.u], axis=1)
                 applied = both[:, :block.u.shape[1]]
                 carry[:] = both[:, both.shape[1] - delay_samples:]
-            _derive(block, applied, plant, models)
-            sink(block, c0)
+            _derive(block, applied, plant, nominal, models)
+            on_block(block, c0, c1)
 
     traj = closed_loop(plant, controller, t_final, sensors=sensors, disturbance=disturbance,
                        reference_model=reference_model, x0=x0, delay_samples=delay_samples, progress=progress,
-                       record=record, sink=hook)
+                       record=record, on_block=hook)
     if traj.x.shape[1] == traj.t.size and traj.u.shape[1] == traj.t.size:
-        applied = traj.u
-        if delay_samples:
-            applied = np.zeros_like(traj.u)
-            applied[:, delay_samples:] = traj.u[:, :-delay_samples]
-        _derive(traj, applied, plant, models)
+        _derive(traj, _applied(traj.u, 0, traj.u.shape[1], delay_samples), plant, nominal, models)
     return traj
+
+
+def _applied(u: np.ndarray, c0: int, c1: int, delay: int) -> np.ndarray:
+    """The command applied at samples c0 .. c1 - 1: u of ``delay`` samples earlier, 0 before the first."""
+    if not delay:
+        return u[:, c0:c1]
+    out = np.zeros((u.shape[0], c1 - c0))
+    lo = max(c0, delay)
+    if lo < c1:
+        out[:, lo - c0:] = u[:, lo - delay:c1 - delay]
+    return out
 
 
 class _Models:
@@ -100,8 +110,9 @@ class _Models:
         self.true = [analytic.theta_alpha_model(p) for p in true]
 
 
-def _derive(traj: Trajectory, applied: np.ndarray, plant, models: _Models) -> None:
+def _derive(traj: Trajectory, applied: np.ndarray, plant, nominal: RigParameters, models=None) -> None:
     """Add z, voltage, saturated and e_true (the module docstring) to ``traj.extra``."""
+    models = models or _Models(nominal, plant.params)
     traj.extra["z"] = traj.x @ models.T.T
     lim = plant.input_limit
     volts = applied if lim is None else np.clip(applied, -lim, lim)
