@@ -5,4 +5,12 @@ Phadke (Int. J. Dynam. Control, 2016) on the Quanser rotary flexible joint.
 The package's layers and where each concept lives: ``docs/architecture.md``.
 """
 
+import os as _os
+
+# The testbed's matrix products are tiny; multi-threaded OpenBLAS spends milliseconds waking its
+# threads for each on a loaded machine (a 5x5 expm: 8 ms against 0.013 ms on one thread;
+# docs/assumptions.md, [perf]). OpenBLAS reads the variable when numpy loads it, so this holds
+# when udesmc is imported first (the ``udesmc`` command, the tests); a value set by the user wins.
+_os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 __version__ = "0.1.0"
