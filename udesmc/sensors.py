@@ -99,7 +99,7 @@ class Sensors:
             A, B, C, D = signal.tf2ss(num, den)
             ad, bd, cd, dd, _ = signal.cont2discrete((A, B, C, D), sample_time, method="bilinear")
             ad, bd, cd, dd = np.asarray(ad), np.asarray(bd)[:, 0], np.asarray(cd)[0], float(np.asarray(dd)[0, 0])
-        self._ad, self._bd = ad, bd
+        self._ad, self._bd, self._cd, self._dd = ad, bd, cd, dd  # the filter (compare.linear reads them)
         #: noise arrays per sample: positions and (ideal velocity) velocities
         self._draws = (1 if highpass else 2) if config.noise_std_rad else 0
         # the filter state of the two positions as (2N, 2), so that both products are 2-D

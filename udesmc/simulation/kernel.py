@@ -24,6 +24,8 @@ in :func:`~udesmc.simulation.loop.closed_loop`.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from udesmc import jit
@@ -74,6 +76,7 @@ class CompiledBody:
         self.states = states
         self.n_signals = n_signals
         self.fn = jit.compile(run_block)
+        self.warm = False
 
     @classmethod
     def of(cls, plant, sensors, reference_model, controller, signal_names):
@@ -99,5 +102,12 @@ class CompiledBody:
         noise = self.sensors.kernel_inputs(tk) if self.sensors is not None else np.zeros((B, 0, N, 2))
         mref = self.model.kernel_inputs(tk) if self.model is not None else np.zeros((B, N))
         decay, cref = self.controller.kernel_inputs(tk)
-        self.fn(k0, k1, samples, h, *self.states, xb, ub, zb, rb, sb, pending, dq,
+        args = (k0, k1, samples, h, *self.states, xb, ub, zb, rb, sb, pending, dq,
                 np.ascontiguousarray(noise), mref, np.ascontiguousarray(decay), cref)
+        if self.warm:
+            self.fn(*args)
+            return
+        with warnings.catch_warnings():  # numba's notes while it compiles (or loads) the block
+            warnings.simplefilter("ignore")
+            self.fn(*args)
+        self.warm = True
