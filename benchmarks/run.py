@@ -131,7 +131,9 @@ def _raw_timer():
     ctrl = np.zeros((1, RAW_STEPS, m.nu))
     pool = rollout.Rollout(nthread=0)
     out = np.zeros((1, RAW_STEPS, s0.size))
-    return m, d, lambda: pool.rollout([m], [d], s0[None], ctrl, nstep=RAW_STEPS, state=out, skip_checks=True)
+    raw = lambda: pool.rollout([m], [d], s0[None], ctrl, nstep=RAW_STEPS, state=out, skip_checks=True)  # noqa: E731
+    raw()  # the first call pays for the output's pages: warm, as every timing after it
+    return m, d, raw
 
 
 def bench_raw(repeats):

@@ -281,12 +281,14 @@ def test_interrupted_run_keeps_the_existing_folder_and_its_files(sig, code, tmp_
     assert (existing / "earlier.txt").read_text() == "earlier" and out == ""
 
 
+# tau is a per-run value, the sensors' seed is not: 3 groups of 4 points, cut into tasks of 2 points
+# on 2 workers (udesmc/scale/sweep.py), each about 1 s, so an interruption after 2 s keeps some
 SWEEP = """
 [sweep]
 set = ["run.t_final=3", "plant.engine=\\"analytic\\""]
 [fields]
 "controller.tau" = [0.01, 0.005, 0.002, 0.001]
-"controller.k" = [3.0, 4.0, 5.0]
+"sensors.seed" = [1, 2, 3]
 """
 
 
@@ -320,7 +322,7 @@ def test_concurrent_sweeps_interrupt_and_kill(tmp_path):
                                           "command is writing to"]
     _wait_until(lambda: len(_children(first.pid)) >= 2, "two workers")
     workers = _children(first.pid)
-    time.sleep(2.0)  # some of the 12 points (about 1 s each) finish
+    time.sleep(2.0)  # some of the 6 tasks of 2 points (about 1 s each) finish
     os.killpg(first.pid, signal.SIGINT)  # what Ctrl-C in a terminal does
     _, err = first.communicate(timeout=60)
     assert first.returncode == 130 and len(err.splitlines()) == 1, err
