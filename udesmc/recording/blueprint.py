@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from udesmc.recording.catalog import GROUPS, PlannedView, view_plan
-from udesmc.recording.runs import CheckedRun
+from udesmc.recording.runs import CheckedRun, kept_rows
 
 __all__ = ["DesignedView", "build_blueprint", "readable_range", "rig_eye", "TIMELINE"]
 
@@ -87,13 +87,15 @@ def readable_range(lo: float, hi: float) -> tuple[float, float]:
 
 
 def _y_ranges(runs: list[CheckedRun], plans: list[list[PlannedView]], extra: dict) -> dict[str, tuple]:
-    """Per view name: a :func:`readable_range` over every run's series in it."""
+    """Per view name: a :func:`readable_range` over every run's recorded samples (every
+    ``series_stride``-th) of the series in it."""
     ranges: dict[str, list[float]] = {}
     for run, plan in zip(runs, plans):
+        rows = kept_rows(run.run.sample_offset, run.time.size, run.run.series_stride)
         for view in plan:
             if view.kind != "series":
                 continue
-            values = [run.series[k] for k in view.keys if k in run.series] + \
+            values = [run.series[k][rows] for k in view.keys if k in run.series] + \
                      [extra[run.name][k] for k in view.keys if k in extra.get(run.name, {})]
             finite = [v[np.isfinite(v)] for v in values if np.isfinite(v).any()]
             if not finite:

@@ -78,6 +78,11 @@ class RunRecording:
     units: dict[str, str] = field(default_factory=dict)
 
 
+def kept_rows(offset: int, n: int, stride: int) -> slice:
+    """The samples j of a block starting at sample ``offset`` with (offset + j) % stride == 0 (the recorded ones)."""
+    return slice((-offset) % stride, n, stride)
+
+
 @dataclass(frozen=True)
 class CheckedRun:
     """A validated run: float arrays, entity paths escaped, the prefix of its entities."""

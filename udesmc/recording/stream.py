@@ -31,7 +31,7 @@ from udesmc.recording import columns
 from udesmc.recording.blueprint import TIMELINE, build_blueprint
 from udesmc.recording.catalog import SERIES, STATE_LABELS, series_label
 from udesmc.recording.describe import describe_run
-from udesmc.recording.runs import CheckedRun, RunRecording, check_block, check_runs
+from udesmc.recording.runs import CheckedRun, RunRecording, check_block, check_runs, kept_rows
 from udesmc.recording.scene import log_static_scene, send_scene
 from udesmc.recording.viewer import DEFAULT_VIEWER_URL, ViewerUnavailable, reachable, start_viewer
 
@@ -42,11 +42,6 @@ _FLUSH_TIMEOUT_S = 10.0
 DEFAULT_INTERVAL_S = 0.2
 
 LIMIT_KEYS = ("control/limit_upper", "control/limit_lower")
-
-
-def _kept(offset: int, n: int, stride: int) -> slice:
-    """The samples j of a block starting at sample ``offset`` with (offset + j) % stride == 0."""
-    return slice((-offset) % stride, n, stride)
 
 
 class RunLogger:
@@ -123,7 +118,7 @@ class RunLogger:
         """Send one block of samples (sample indices offset .. offset + len(time) - 1)."""
         r = self.run.run
         n = time.size
-        rows = _kept(offset, n, r.series_stride)
+        rows = kept_rows(offset, n, r.series_stride)
         t = time[rows]
         if t.size:
             fields, arrays = [columns.time_field(TIMELINE)], [columns.time_array(t)]
@@ -144,7 +139,7 @@ class RunLogger:
             for key, past in self._history.items():  # after the block: a twin unhidden in it sent its own rows
                 past.append((t, series[key][rows]))
         if theta is not None and self.run.theta is not None:
-            scene = _kept(offset, n, r.scene_stride)
+            scene = kept_rows(offset, n, r.scene_stride)
             send_scene(self.rec, self.run.path("rig"), time[scene], theta[scene], alpha[scene], r.geometry,
                        r.deflection_gain, TIMELINE)
 
