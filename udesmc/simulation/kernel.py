@@ -107,7 +107,7 @@ class CompiledBody:
         if self.warm:
             self.fn(*args)
             return
-        with warnings.catch_warnings():  # numba's notes while it compiles (or loads) the block
+        with warnings.catch_warnings(), jit.first_use():  # numba's notes while it compiles (or loads) the block
             warnings.simplefilter("ignore")
             self.fn(*args)
         self.warm = True
