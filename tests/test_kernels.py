@@ -189,3 +189,33 @@ def test_a_kernel_change_moves_the_cache_folder(monkeypatch, tmp_path):
     first = jit.cache_dir()
     fake.write_text("x = 2\n")
     assert first != before and jit.cache_dir() != first
+
+
+def test_first_use_waits_while_another_process_holds_the_compile_lock():
+    """Processes started together on a cold cache compile one after the other: first_use takes an
+    exclusive flock on the cache folder's .compile.lock, so it blocks while another holder has it."""
+    import fcntl
+    import threading
+    import time
+
+    from udesmc.control import smc_kernel
+
+    jit.compile(smc_kernel._exp_each)  # sets the cache folder (compiles nothing until called)
+    folder = jit._state.get("folder")
+    if folder is None:
+        pytest.skip("no writable cache folder: first_use takes no lock")
+    entered = threading.Event()
+
+    def enter():
+        with jit.first_use():
+            entered.set()
+
+    with open(folder / ".compile.lock", "a") as other:  # a second open file description: another holder
+        fcntl.flock(other, fcntl.LOCK_EX)
+        worker = threading.Thread(target=enter)
+        worker.start()
+        time.sleep(0.3)
+        blocked = not entered.is_set()
+        fcntl.flock(other, fcntl.LOCK_UN)
+    worker.join(5)
+    assert blocked and entered.is_set()
