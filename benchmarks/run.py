@@ -50,8 +50,10 @@ solve_ivp_speedup
     (reference, ours). (``solve_ivp_speedup_single``:
     one run, N = 1, the eps = 0.02 sinusoidal case, at its own coarsest h.)
 rerun_overhead_fraction, rrd_bytes_default_run
-    Writing the single run's Rerun recording as ``udesmc run`` writes it, as a
-    fraction of its simulation time, and the size of that ``run.rrd`` in bytes.
+    Writing the single run's Rerun recording as ``udesmc run`` writes it (into a new
+    file, as the default run's new folder), as a fraction of its simulation time, and
+    the size of that ``run.rrd`` in bytes. (``rerun_overwrite_s``: writing over an
+    existing ``run.rrd``, which adds the removal of the old file.)
 
 ``--scaling`` instead writes ``scaling`` (wall time of a 0.05 s run against
 the batch size N = 1 .. 1024 for the batched engine, on the compiled loop and
@@ -239,12 +241,16 @@ def bench_rerun(single, repeats):
     cfg, traj, t_sim = single
     rec = run_recording(cfg, traj)  # what `udesmc run` records (run.record_rate_hz, run.scene_rate_hz)
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "run.rrd"
-        med, _, _, _ = timed(lambda: write_recording(path, [rec]), repeats)
+        # a new file each time, as the default `udesmc run` writes into a new timestamped folder;
+        # writing over an existing run.rrd adds the removal of the old file (rerun_overwrite_s)
+        fresh = iter(Path(tmp) / f"run{i}" / "run.rrd" for i in range(repeats))
+        med, _, _, _ = timed(lambda: write_recording(next(fresh), [rec]), repeats)
+        path = Path(tmp) / "run0" / "run.rrd"
         size = path.stat().st_size
+        over, _, _, _ = timed(lambda: write_recording(path, [rec]), repeats)
     run_metrics(traj, cfg.plant.voltage_limit or None)  # part of a run, not of the recording
-    return {"rerun_overhead_fraction": med / t_sim, "rerun_write_s": med, "rerun_simulation_s": t_sim,
-            "rrd_bytes_default_run": size}
+    return {"rerun_overhead_fraction": med / t_sim, "rerun_write_s": med, "rerun_overwrite_s": over,
+            "rerun_simulation_s": t_sim, "rrd_bytes_default_run": size}
 
 
 def bench_montecarlo(n=MC_N):
