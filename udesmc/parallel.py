@@ -64,7 +64,8 @@ def terminate(pool: ProcessPoolExecutor) -> None:
             p.join()
 
 
-def map_or_serial(fn: Callable, items: Iterable, workers: int) -> list:
+def map_or_serial(fn: Callable, items: Iterable, workers: int,
+                  progress: Callable[[float], None] | None = None) -> list:
     """``[fn(item) for item in items]``, in that order, on ``workers`` processes.
 
     With ``workers <= 1`` or a single item the calls run in this process (no
@@ -72,15 +73,25 @@ def map_or_serial(fn: Callable, items: Iterable, workers: int) -> list:
     items must be picklable when a pool is used. Items are submitted in the
     order given, so a caller that sorts the slowest first balances the workers.
     An exception or an interruption stops the other workers at once.
+    ``progress`` is called with the fraction of results received, in order.
     """
     items = list(items)
+    out = []
+
+    def collect(results):
+        for r in results:
+            out.append(r)
+            if progress is not None:
+                progress(len(out) / len(items))
+        return out
+
     if workers > 1 and len(items) > 1:
         pool = new_pool(min(workers, len(items)))
         try:
-            out = list(pool.map(fn, items))
+            collect(pool.map(fn, items))
         except BaseException:
             terminate(pool)
             raise
         pool.shutdown(wait=True)
         return out
-    return [fn(item) for item in items]
+    return collect(fn(item) for item in items)

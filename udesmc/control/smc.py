@@ -58,15 +58,17 @@ z = sigma s b / eps and the layer |z| <= 1:
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-from udesmc import errors
+from udesmc import errors, jit
 from udesmc.control.integrators import RULES as INTEGRATOR_RULES
 from udesmc.control.integrators import IntegratorChain
-from udesmc.control.surface import initial_term
+from udesmc.control import smc_kernel as K
+from udesmc.control.smc_kernel import InputMap
 
 LAWS = ("sign", "sat", "ude1", "ude2", "proposed")
 SURFACES = ("conventional", "modified")
@@ -208,16 +210,29 @@ class SlidingModeController:
         Sliding vector, sigma = s x (eq. 5); s b must be non-zero.
     batch : int
         N, the number of independent loops advanced together.
+    inputs : InputMap, optional
+        How the controller's input vector v_in maps to the law's state and
+        drift (default: v_in = x, no drift). The model-following form passes
+        its measured state, reference-model state and reference this way.
 
     Notes
     -----
-    Call :meth:`reset` before a run; the first :meth:`step` after it records
+    Everything the laws compute is linear in v = [v_in, d, xi] (d = sigma(0)
+    e^{-alpha (t - t0)} on the modified surface, xi the UDE integrator state)
+    except the switching terms, so one precomputed matrix product per step
+    gives sigma, sigma*, u_eq, the UDE estimate, the next integrator state and
+    the input map's extra outputs; the laws then apply sign, sat and the layer
+    test of eq. (32) elementwise. That step is one function,
+    :func:`udesmc.control.smc_kernel.step`, on the controller's
+    :attr:`kernel_state`: :meth:`step` runs it with numpy, the compiled closed
+    loop (:mod:`udesmc.simulation.kernel`) the same function compiled. Call
+    :meth:`reset` before a run; the first :meth:`step` after it records
     sigma(0) and t0. :meth:`step` must be called once per sample time.
     :attr:`signals` maps the names of ``SIGNALS`` to the (N,) values of the
-    last step; the arrays are rebound (not overwritten) by every step.
+    last step (fresh arrays after every step).
     """
 
-    def __init__(self, config: ControllerConfig, A, b, s, batch: int = 1):
+    def __init__(self, config: ControllerConfig, A, b, s, batch: int = 1, *, inputs: InputMap | None = None):
         self.config = config
         A = np.asarray(A, dtype=float)
         n = A.shape[0] if A.ndim == 2 else -1
@@ -253,11 +268,9 @@ class SlidingModeController:
 
         #: 1.0 where the modified surface (eq. 21) is used, 0.0 for the conventional one (eq. 5)
         self.modified = (per_element_option("surface", c.resolved_surface) == "modified").astype(float)
-        self._any_modified = bool(self.modified.any())
         gates = per_element_option("gate_variable", c.gate_variable)
         policies = per_element_option("integrator_policy", c.integrator_policy)
         self.gate_star = gates == "sigma_star"
-        self._all_gate_star = bool(self.gate_star.all())
         self.policy_integrate = policies == "integrate"
         self.policy_reset = policies == "reset"
         self.policy_bumpless = policies == "bumpless"
@@ -271,35 +284,75 @@ class SlidingModeController:
             self.coef = np.stack([np.where(first, 1.0 / tau, 2.0 / tau),
                                   np.where(first, k / tau, (2.0 * tau * k + 1.0) / tau**2),
                                   np.where(first, 0.0, k / tau**2)], axis=1)[:, : order + 1]
-        else:
-            self.coef = None
-        if order:
             g_sig, g_state = self.chain.output_gains(self.coef[:, 1:])
             #: u_ude = -(ude_gain_sigma sigma* + ude_gain_state . xi), eq. (25)/(30) folded
             self.ude_gain_sigma = (self.coef[:, 0] + g_sig) / self.sb
             self.ude_gain_state = g_state / self.sb
-        self._k_sb = self.k / self.sb
-        self._s_sA = np.stack([self.s, self.sA], axis=1)
+        else:
+            self.coef = None
+        self.order = order
+        self.inputs = inputs if inputs is not None else InputMap.identity(n)
+        if self.inputs.error.shape[1] != n:
+            raise errors.ConfigError(f"inputs.error has shape {self.inputs.error.shape}; allowed: (n_in, {n})")
+        self.sample_time = float(c.sample_time)
+        self.kernel_state, self._cols = K.new_state(self)
+        self.v, self._M = self.kernel_state.v, self.kernel_state.M
         #: alpha as a float when it is the same for every element (cheaper exp), else None
         self._alpha_uniform = float(self.alpha[0]) if np.all(self.alpha == self.alpha[0]) else None
-        self.sample_time = float(c.sample_time)
-        self._sat_standard = c.sat_reading == SAT_READINGS[0]
-        self.signals = {name: np.zeros(self.batch, dtype=bool if name == "branch" else float) for name in SIGNALS}
-        self.u = np.zeros(self.batch)
-        self._zeros = np.zeros(self.batch)
+        self._decay = np.zeros(self.batch)
+        self._u, self._sig = self.kernel_state.u, self.kernel_state.sig
+        self._signals_at, self._signals, self._last, self._last_at = -1, {}, None, -1
         self.reset()
 
     # ------------------------------------------------------------------ state
-    def reset(self) -> None:
-        """Forget sigma(0), t0 and the integrator states."""
-        self.sigma0 = np.zeros(self.batch)
-        self._sigma0_modified = np.zeros(self.batch)
-        self.t0 = None
-        self._inside_prev = np.ones(self.batch, dtype=bool)
-        self._all_inside_prev = True
-        self._u_n_prev = np.zeros(self.batch)
-        if self.chain is not None:
-            self.chain.reset()
+    def reset(self, feedback0=None) -> None:
+        """Forget sigma(0), t0 and the integrator states; ``feedback0`` (N, nfb): the fed-back
+        extra outputs of the first step (the model-following form's z_m(0); default 0)."""
+        st = self.kernel_state
+        for arr in (st.v, st.out, st.t0, st.i, self._u, self._sig, st.f[K.SIGMA0], st.f[K.S0M], st.f[K.U_N_PREV]):
+            arr[...] = 0
+        st.b[K.INSIDE_PREV] = True
+        st.b[K.FRESH] = True
+        st.b[K.TRUE] = True
+        st.i[K.ALL_INSIDE_PREV] = 1
+        st.i[K.ANY_FRESH] = 1 if self.order > 0 else 0
+        st.fb0[...] = 0.0 if feedback0 is None else feedback0
+
+    @property
+    def t0(self) -> float | None:
+        """Time of the first step after :meth:`reset` (None before it)."""
+        return float(self.kernel_state.t0[0]) if self.kernel_state.i[K.STARTED] else None
+
+    @property
+    def sigma0(self) -> np.ndarray:
+        """sigma at the first step after :meth:`reset` (N,)."""
+        return self.kernel_state.f[K.SIGMA0]
+
+    @property
+    def out(self) -> np.ndarray | None:
+        """The product of the last step [sigma, sigma*, u_eq, e_lin, xi_next, extra] (N, nout)."""
+        return self.kernel_state.out if self.kernel_state.i[K.STARTED] else None
+
+    @property
+    def u(self) -> np.ndarray:
+        """The command of the last step (N,)."""
+        return self._u
+
+    @property
+    def xi(self) -> np.ndarray:
+        """The UDE integrator state (N, order) (zero columns without a UDE)."""
+        return self.v[:, self._cols["xi"]]
+
+    @property
+    def signals(self) -> dict:
+        """The signals of the last step by name (``SIGNALS``; fresh arrays after each step)."""
+        steps = int(self.kernel_state.i[K.STEPS])
+        if self._signals_at != steps:
+            sig = self._last if self._last_at == steps else self._sig.copy()  # a compiled run fills _sig
+            self._signals = dict(zip(K.SIGNAL_ROWS[:-1], sig))
+            self._signals["branch"] = sig[-1] != 0.0  # BRANCH_OUTSIDE = 1 where outside
+            self._signals_at = steps
+        return self._signals
 
     def rho(self, x: np.ndarray, t: float) -> np.ndarray:
         """Switching gain rho(x, t), shape (N,)."""
@@ -314,96 +367,68 @@ class SlidingModeController:
         return r
 
     # ------------------------------------------------------------------- step
-    def _ude_estimate(self, sig: np.ndarray) -> np.ndarray:
-        """UDE estimate e_hat = -u_n of eq. (25) or (30) from sigma* and the integrator state."""
-        self.chain.prepare(sig)
-        state, gain = self.chain.state, self.ude_gain_state
-        acc = self.ude_gain_sigma * sig
-        acc += state[:, 0] * gain[:, 0]
-        if state.shape[1] == 2:
-            acc += state[:, 1] * gain[:, 1]
-        return acc
-
-    def _bumpless_target(self, sig: np.ndarray) -> np.ndarray:
-        """Integrals [I1, (0)] for which the UDE branch equals the previous u_n."""
-        target = np.zeros((self.batch, self.chain.order))
-        target[:, 0] = (-self.sb * self._u_n_prev - self.coef[:, 0] * sig) / self.coef[:, 1]
-        return target
-
     def step(self, t: float, x: np.ndarray, w: np.ndarray | None = None,
              sigma_drift: np.ndarray | None = None) -> np.ndarray:
-        """Control at sample time t for states x (N, n); returns u (N,).
+        """Control at sample time t for the input x (N, n_in) (the state, by default); returns u (N,).
 
-        ``w`` (N, n) is the known exogenous drift (None: zero); a caller that
+        ``w`` (N, n) is a known exogenous drift (None: zero); a caller that
         has s w already may pass it as ``sigma_drift`` (N,) instead. The
         signals of this step are in :attr:`signals`.
         """
-        c, sig = self.config, self.signals
-        proj = x @ self._s_sA          # [sigma = s x (eq. 5), s A x] in one product
-        sigma, known = proj[:, 0], proj[:, 1]
-        if self.t0 is None:
-            self.t0 = float(t)
-            self.sigma0[:] = sigma
-            self._sigma0_modified = self.modified * sigma
-        tr = t - self.t0
-        if w is not None:
-            known += w @ self.s
+        self.v[:, self._cols["in"]] = x
+        if w is None and sigma_drift is None:
+            return self.advance(t)
+        drift = (w @ self.s if w is not None else 0.0) + (sigma_drift if sigma_drift is not None else 0.0)
+        return self.advance(t, drift)
+
+    def advance(self, t: float, sigma_drift=None) -> np.ndarray:
+        """The step for the input already written into ``v[:, :n_in]`` (see :meth:`step`)."""
+        st = self.kernel_state
+        if self._rho_fn is not None and st.law != K.UDE1 and st.law != K.UDE2:
+            st.f[K.RHO] = self.rho(self.v[:, self._cols["in"]] @ self.inputs.error, t)
+        st.i[K.LOAD] = 0
+        st.i[K.HAS_DRIFT] = sigma_drift is not None
         if sigma_drift is not None:
-            known += sigma_drift
-        if self._any_modified:
-            decay = initial_term(self._sigma0_modified, self._alpha_uniform or self.alpha, tr)
-            sig_s = sigma - decay            # eq. (21)
-            known += (self._alpha_uniform or self.alpha) * decay  # eq. (22), (24)
-        else:
-            sig_s = sigma
-        known /= self.sb
-        u_eq = -(known + self._k_sb * sig_s)  # eq. (7), (24), (31)
+            st.f[K.DRIFT] = sigma_drift
+        u, sig = np.empty(self.batch), np.empty((len(K.SIGNAL_ROWS), self.batch))  # fresh for `signals`
+        K.step(st, float(t), None, self.decay_at(float(t)), None, u, sig)
+        self._last, self._last_at = sig, int(st.i[K.STEPS])
+        return u
 
-        law = c.law
-        e_hat = 0.0
-        if law == "sign":
-            u_n = -self.rho(x, t) * np.sign(sig_s * self.sb)
-            inside = np.zeros(self.batch, dtype=bool)
-        elif law == "sat":
-            z = sig_s * self.sb / self.eps
-            if self._sat_standard:
-                u_n = -self.rho(x, t) * np.minimum(np.maximum(z, -1.0), 1.0)  # sat(z); np.clip's wrapper costs 2x
-                inside = np.abs(z) <= 1.0
-            elif c.sat_reading == "gain":
-                u_n = -(self.rho(x, t) / self.eps) * np.minimum(np.maximum(z, -1.0), 1.0)
-                inside = np.abs(z) <= 1.0
-            else:  # constant: eq. (9) as printed
-                rho = self.rho(x, t)
-                inside = np.abs(z) <= 1.0
-                u_n = np.where(inside, -rho / self.eps, -rho * np.sign(z))
-        elif law in ("ude1", "ude2"):
-            e_hat = self._ude_estimate(sig_s)
-            u_n = -e_hat
-            self.chain.advance(sig_s)
-            inside = np.ones(self.batch, dtype=bool)
-        else:  # proposed, eq. (31)-(32)
-            g = sig_s if self._all_gate_star else np.where(self.gate_star, sig_s, sigma)
-            gsb = g * self.sb
-            inside = np.abs(gsb) <= self.eps
-            all_inside = bool(inside[0]) if self.batch == 1 else bool(inside.all())
-            if not (all_inside and self._all_inside_prev):
-                entry = inside & ~self._inside_prev
-                self.chain.reset(entry & self.policy_reset)
-                bump = entry & self.policy_bumpless
-                if bump.any():
-                    self.chain.set_output(self._bumpless_target(sig_s), sig_s, bump)
-            e_hat = self._ude_estimate(sig_s)
-            u_ude = -e_hat
-            u_n = u_ude if all_inside else np.where(inside, u_ude, -self.rho(x, t) * np.sign(gsb))
-            self.chain.advance(sig_s, None if all_inside else inside | self.policy_integrate)
-            self._all_inside_prev = all_inside
+    def decay_at(self, t):
+        """e^{-alpha (t - t0)} at time t (N,), or at the times of an array (M, N); t0 = t (or the
+        first time) before the first step. Zeros when no element uses the modified surface."""
+        st = self.kernel_state
+        scalar = isinstance(t, float) or np.ndim(t) == 0
+        if not st.any_modified:
+            return self._decay if scalar else np.zeros((len(t), self.batch))
+        t0 = float(st.t0[0]) if st.i[K.STARTED] else (t if scalar else float(t[0]))
+        a = self._alpha_uniform
+        if scalar:
+            if a is not None and self.batch == 1:
+                self._decay[0] = math.exp(-a * (t - t0))
+            else:
+                self._decay[:] = np.exp(-(a if a is not None else self.alpha) * (t - t0))
+            return self._decay
+        t = np.asarray(t, dtype=float)
+        if a is not None and self.batch == 1:  # math.exp, as the step above (numpy's exp rounds otherwise)
+            return K.exp_each(-a * (t - t0), jit.compile(K._exp_each) if jit.available() else None)[:, None]
+        if a is not None:
+            return np.repeat(np.exp(-a * (t - t0))[:, None], self.batch, axis=1)
+        return np.exp(-self.alpha[None, :] * (t[:, None] - t0))
 
-        u = u_eq + u_n
-        self._inside_prev = inside
-        self._u_n_prev = u_n
-        # the signals are rebound, not copied: they are fresh arrays every step
-        sig["sigma"], sig["sigma_star"], sig["u_eq"], sig["u_n"] = sigma, sig_s, u_eq, u_n
-        sig["e_hat"] = e_hat if not isinstance(e_hat, float) else self._zeros
-        sig["branch"] = ~inside  # BRANCH_OUTSIDE = 1 where outside
-        self.u = u
-        return self.u
+    # --------------------------------------------------------- compiled loop
+    #: the rows of the kernel's signals: (name, is a bool signal)
+    kernel_signals = tuple((name, name == "branch") for name in K.SIGNAL_ROWS)
+
+    def kernel(self):
+        """The kernel state for the compiled loop (which loads the input at each step), or None when
+        rho is a function (Python code)."""
+        if self._rho_fn is not None:
+            return None
+        self.kernel_state.i[K.LOAD], self.kernel_state.i[K.HAS_DRIFT] = 1, 0
+        return self.kernel_state
+
+    def kernel_inputs(self, times: np.ndarray):
+        """(decay (M, N), r (M, N)) at the samples ``times`` for the compiled loop (r: zeros)."""
+        return self.decay_at(times), np.zeros((len(times), self.batch))

@@ -41,6 +41,7 @@ from collections.abc import Callable, Collection
 import numpy as np
 
 from udesmc import errors
+from udesmc.simulation.kernel import CompiledBody
 from udesmc.simulation.trajectory import LOOP_SERIES, Trajectory, first_bad_sample
 
 #: |state| (in the plant's units) at or above this is divergence
@@ -88,10 +89,11 @@ def closed_loop(plant, controller, t_final: float, *, sensors=None, disturbance=
     progress : callable, optional
         Called with the fraction done after each block.
     on_block : callable, optional
-        ``on_block(traj, c0, c1)`` after each block (after its divergence check), when the
-        trajectory's kept samples ``c0 .. c1 - 1`` (columns of ``traj.t``, ``traj.x``, ...)
-        have just been filled; earlier columns are final, later ones still zero. For
-        streaming a run while it is simulated; it must not modify ``traj``.
+        ``on_block(block, c0, c1)`` after each block (after its divergence check):
+        ``block`` a Trajectory of the kept samples ``c0 .. c1 - 1`` alone, with every
+        series whether ``record`` keeps it or not. Its arrays are views of the loop's
+        buffers, overwritten by the next block: copy what you keep. With ``record=()``
+        a run keeps nothing but what ``on_block`` keeps (metrics computed online).
 
     Returns
     -------
@@ -125,11 +127,14 @@ def closed_loop(plant, controller, t_final: float, *, sensors=None, disturbance=
         reference_model.reset()
 
     block = min(BLOCK, samples)
+    compiled = CompiledBody.of(plant, sensors, reference_model, controller,
+                               getattr(controller, "kernel_signals", None))
     xb = np.zeros((block, N, n))      # the state is always buffered: the divergence check needs it
     ub = np.zeros((block, N))
     sig_buf: dict[str, np.ndarray] | None = None
-    rb = np.zeros((block, N)) if reference_model is not None else None
-    zb = np.zeros((block, N, reference_model.n)) if reference_model is not None else None
+    nm = reference_model.n if reference_model is not None else 0
+    rb = np.zeros((block, N)) if reference_model is not None or compiled else None
+    zb = np.zeros((block, N, nm)) if reference_model is not None or compiled else None
     traj = Trajectory(t=np.arange(kept) * (h * decimate),
                       x=np.zeros((N, kept if wants("x") else 0, n)),
                       u=np.zeros((N, kept if wants("u") else 0)),
@@ -144,6 +149,25 @@ def closed_loop(plant, controller, t_final: float, *, sensors=None, disturbance=
     step = controller.step
     ref_step = reference_model.step if reference_model is not None else None
 
+    def make_sig_buf(names_bool):
+        unknown = set() if keep is None else keep - set(LOOP_SERIES) - {name for name, _ in names_bool}
+        if unknown:
+            raise errors.ConfigError(f"record = {sorted(unknown)!r} is not allowed; allowed: "
+                                     f"{', '.join(LOOP_SERIES)} and the controller's signals "
+                                     f"({', '.join(name for name, _ in names_bool) or 'none'})")
+        bufs = {name: np.zeros((block, N), dtype=bool if is_bool else float)
+                for name, is_bool in names_bool if wants(name) or on_block is not None}
+        for name, buf in bufs.items():
+            if wants(name):
+                traj.signals[name] = np.zeros((N, kept), dtype=buf.dtype)
+        return bufs
+
+    if compiled:
+        sb = np.zeros((block, compiled.n_signals, N))
+        sig_rows = {name: i for i, (name, _) in enumerate(controller.kernel_signals)}
+        sig_buf = make_sig_buf(controller.kernel_signals)
+        dq_zero = np.zeros((block, N, Q))
+
     with np.errstate(over="ignore", invalid="ignore"):  # divergence is reported, not warned about
         for k0 in range(0, samples, block):
             k1 = min(samples, k0 + block)
@@ -157,35 +181,32 @@ def closed_loop(plant, controller, t_final: float, *, sensors=None, disturbance=
                     dq = np.ascontiguousarray(dq.transpose(1, 0, 2))  # (B, N, Q)
             else:
                 dk, dq = None, None
-            for k in range(k0, k1):
-                j = k - k0
-                plant.state(x_true)
-                xb[j] = x_true
-                y = measure(x_true) if measure is not None else x_true
-                if ref_step is not None:
-                    zb[j] = ref_step(k * h)
-                    rb[j] = reference_model.r
-                u = step(k * h, y)
-                ub[j] = u
-                sigs = controller.signals
-                if sig_buf is None:
-                    unknown = set() if keep is None else keep - set(LOOP_SERIES) - set(sigs)
-                    if unknown:
-                        raise errors.ConfigError(f"record = {sorted(unknown)!r} is not allowed; allowed: "
-                                                 f"{', '.join(LOOP_SERIES)} and the controller's signals "
-                                                 f"({', '.join(sigs) or 'none'})")
-                    sig_buf = {name: np.zeros((block, N), dtype=bool if np.asarray(v).dtype == bool else float)
-                               for name, v in sigs.items() if wants(name)}
-                    for name, buf in sig_buf.items():
-                        traj.signals[name] = np.zeros((N, kept), dtype=buf.dtype)
+            if compiled:
+                compiled.run(k0, k1, samples, h, tk, xb, ub, zb, rb, sb, pending, dq if dq is not None else dq_zero)
                 for name, buf in sig_buf.items():
-                    buf[j] = sigs[name]
-                if k + 1 == samples:
-                    break
-                if delay_samples:
-                    pending[k % (delay_samples + 1)] = u
-                    u = pending[(k + 1) % (delay_samples + 1)]
-                plant.advance(u, dq[j] if dq is not None else no_disturbance)
+                    buf[: k1 - k0] = sb[: k1 - k0, sig_rows[name]]
+            else:
+                for k in range(k0, k1):
+                    j = k - k0
+                    plant.state(x_true)
+                    xb[j] = x_true
+                    y = measure(x_true) if measure is not None else x_true
+                    if ref_step is not None:
+                        zb[j] = ref_step(k * h)
+                        rb[j] = reference_model.r
+                    u = step(k * h, y)
+                    ub[j] = u
+                    sigs = controller.signals
+                    if sig_buf is None:
+                        sig_buf = make_sig_buf([(name, np.asarray(v).dtype == bool) for name, v in sigs.items()])
+                    for name, buf in sig_buf.items():
+                        buf[j] = sigs[name]
+                    if k + 1 == samples:
+                        break
+                    if delay_samples:
+                        pending[k % (delay_samples + 1)] = u
+                        u = pending[(k + 1) % (delay_samples + 1)]
+                    plant.advance(u, dq[j] if dq is not None else no_disturbance)
             nb = k1 - k0
             _check_block(xb[:nb], ub[:nb], plant, k0, h, state_limit, command_limit)
             # move the block's kept samples (k % decimate == 0) into the trajectory
@@ -199,14 +220,19 @@ def closed_loop(plant, controller, t_final: float, *, sensors=None, disturbance=
             if traj.disturbance.shape[1] and dk is not None:
                 traj.disturbance[:, cols] = dk[:, rows]
             for name, buf in (sig_buf or {}).items():
-                traj.signals[name][:, cols] = buf[rows].T
+                if name in traj.signals:
+                    traj.signals[name][:, cols] = buf[rows].T
             if reference_model is not None:
                 if traj.extra["reference"].shape[1]:
                     traj.extra["reference"][:, cols] = rb[rows].T
                 if traj.extra["z_m"].shape[1]:
                     traj.extra["z_m"][:, cols] = zb[rows].transpose(1, 0, 2)
             if on_block is not None and cols.stop > cols.start:
-                on_block(traj, cols.start, cols.stop)
+                extra = {} if reference_model is None else {"reference": rb[rows].T, "z_m": zb[rows].transpose(1, 0, 2)}
+                on_block(Trajectory(t=t_all[k0:k1][rows], x=xb[rows].transpose(1, 0, 2), u=ub[rows].T,
+                                    disturbance=dk[:, rows] if dk is not None else np.zeros((N, cols.stop - cols.start)),
+                                    signals={name: buf[rows].T for name, buf in (sig_buf or {}).items()}, extra=extra),
+                         cols.start, cols.stop)
             if progress is not None:
                 progress(k1 / samples)
     return traj

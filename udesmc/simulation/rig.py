@@ -27,7 +27,7 @@ from udesmc.simulation.trajectory import Trajectory
 
 def simulate_rig(plant, controller, sensors, disturbance, t_final: float, *, nominal: RigParameters,
                  reference_model=None, x0=None, progress: Callable[[float], None] | None = None,
-                 delay_samples: int = 0,
+                 delay_samples: int = 0, record=None,
                  on_block: Callable[[Trajectory, int, int], None] | None = None) -> Trajectory:
     """Run N closed loops of the rig ``plant`` (MujocoRig or AnalyticRig) under ``controller``.
 
@@ -49,10 +49,14 @@ def simulate_rig(plant, controller, sensors, disturbance, t_final: float, *, nom
     delay_samples : int
         The voltage computed at sample k is applied from sample k + delay_samples
         (0 V before the first one arrives).
+    record : collection of str, optional
+        What the returned trajectory keeps (:func:`~udesmc.simulation.loop.closed_loop`);
+        its derived series (the module docstring) need ``x`` and ``u``. ``()``: nothing
+        (what ``on_block`` takes is all that is kept).
     on_block : callable, optional
         ``on_block(block, c0, c1)`` once per block of the loop, ``block`` a Trajectory of
-        the samples c0 .. c1 - 1 alone with the ``extra`` of the module docstring (for
-        streaming a run while it is simulated; see :func:`closed_loop`).
+        the samples c0 .. c1 - 1 alone (its own arrays) with the ``extra`` of the module
+        docstring (for streaming a run while it is simulated, or metrics computed online).
 
     Returns
     -------
@@ -60,21 +64,28 @@ def simulate_rig(plant, controller, sensors, disturbance, t_final: float, *, nom
         ``x`` is the true [theta, alpha, theta', alpha'], ``u`` the commanded
         voltage (as computed, before any delay); ``extra`` as in the module docstring.
     """
+    models = _Models(nominal, plant.params)  # the matrices once, not per block
     hook = None
     if on_block is not None:
-        models = _Models(nominal, plant.params)  # the matrices once, not per block
+        carry = np.zeros((plant.batch, delay_samples))  # the last commands of the block before
 
-        def hook(traj: Trajectory, c0: int, c1: int) -> None:
-            block = Trajectory(traj.t[c0:c1], traj.x[:, c0:c1], traj.u[:, c0:c1], traj.disturbance[:, c0:c1],
-                               signals={k: v[:, c0:c1] for k, v in traj.signals.items()},
-                               extra={k: v[:, c0:c1] for k, v in traj.extra.items()})
-            _derive(block, _applied(traj.u, c0, c1, delay_samples), plant, nominal, models)
+        def hook(view: Trajectory, c0: int, c1: int) -> None:
+            block = Trajectory(view.t.copy(), view.x.copy(), view.u.copy(), view.disturbance.copy(),
+                               signals={k: v.copy() for k, v in view.signals.items()},
+                               extra={k: v.copy() for k, v in view.extra.items()})
+            applied = block.u
+            if delay_samples:
+                both = np.concatenate([carry, block.u], axis=1)
+                applied = both[:, :block.u.shape[1]]
+                carry[:] = both[:, both.shape[1] - delay_samples:]
+            _derive(block, applied, plant, nominal, models)
             on_block(block, c0, c1)
 
     traj = closed_loop(plant, controller, t_final, sensors=sensors, disturbance=disturbance,
                        reference_model=reference_model, x0=x0, delay_samples=delay_samples, progress=progress,
-                       on_block=hook)
-    _derive(traj, _applied(traj.u, 0, traj.u.shape[1], delay_samples), plant, nominal)
+                       record=record, on_block=hook)
+    if traj.x.shape[1] == traj.t.size and traj.u.shape[1] == traj.t.size:
+        _derive(traj, _applied(traj.u, 0, traj.u.shape[1], delay_samples), plant, nominal, models)
     return traj
 
 
