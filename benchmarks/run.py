@@ -51,8 +51,8 @@ solve_ivp_speedup
     one run, N = 1, the eps = 0.02 sinusoidal case, at its own coarsest h.)
 rerun_overhead_fraction, rrd_bytes_default_run
     Writing the single run's Rerun recording as ``udesmc run`` writes it (into a new
-    file, as the default run's new folder), as a fraction of its simulation time, and
-    the size of that ``run.rrd`` in bytes. (``rerun_overwrite_s``: writing over an
+    file, as the default run's new folder), as a fraction of its simulation time (median
+    of back-to-back pairs: simulate, then write), and the size of that ``run.rrd`` in bytes. (``rerun_overwrite_s``: writing over an
     existing ``run.rrd``, which adds the removal of the old file.)
 
 ``--scaling`` instead writes ``scaling`` (wall time of a 0.05 s run against
@@ -208,7 +208,7 @@ def bench_single(repeats):
             "controller_overhead_us_per_step": statistics.median(overheads),
             "controller_overhead_us_per_step_pairs": overheads,
             "loop_overhead_vs_raw_us_per_step": statistics.median(vs_raw),
-            "controller_step_us": cmed / K * 1e6}, (cfg, traj, med)
+            "controller_step_us": cmed / K * 1e6}, (cfg, traj, loop)
 
 
 def bench_batched(repeats):
@@ -235,22 +235,30 @@ def bench_batched(repeats):
 
 
 def bench_rerun(single, repeats):
+    """The recording's write time over the simulation's, in back-to-back pairs (simulate, then write)."""
     from udesmc.recording import write_recording
     from udesmc.testbed.run import run_recording
 
-    cfg, traj, t_sim = single
+    cfg, traj, loop = single
     rec = run_recording(cfg, traj)  # what `udesmc run` records (run.record_rate_hz, run.scene_rate_hz)
+    ratios, writes, sims = [], [], []
     with tempfile.TemporaryDirectory() as tmp:
-        # a new file each time, as the default `udesmc run` writes into a new timestamped folder;
-        # writing over an existing run.rrd adds the removal of the old file (rerun_overwrite_s)
-        fresh = iter(Path(tmp) / f"run{i}" / "run.rrd" for i in range(repeats))
-        med, _, _, _ = timed(lambda: write_recording(next(fresh), [rec]), repeats)
+        write_recording(Path(tmp) / "warm" / "run.rrd", [rec])  # Rerun's first stream in this process
+        for i in range(repeats):
+            t_sim, _, _, _ = timed(loop, 1)
+            # a new file each time, as the default `udesmc run` writes into a new timestamped folder;
+            # writing over an existing run.rrd adds the removal of the old file (rerun_overwrite_s)
+            t_write, _, _, _ = timed(lambda: write_recording(Path(tmp) / f"run{i}" / "run.rrd", [rec]), 1)
+            ratios.append(t_write / t_sim)
+            writes.append(t_write)
+            sims.append(t_sim)
         path = Path(tmp) / "run0" / "run.rrd"
         size = path.stat().st_size
         over, _, _, _ = timed(lambda: write_recording(path, [rec]), repeats)
     run_metrics(traj, cfg.plant.voltage_limit or None)  # part of a run, not of the recording
-    return {"rerun_overhead_fraction": med / t_sim, "rerun_write_s": med, "rerun_overwrite_s": over,
-            "rerun_simulation_s": t_sim, "rrd_bytes_default_run": size}
+    return {"rerun_overhead_fraction": statistics.median(ratios), "rerun_overhead_fraction_pairs": ratios,
+            "rerun_write_s": statistics.median(writes), "rerun_overwrite_s": over,
+            "rerun_simulation_s": statistics.median(sims), "rrd_bytes_default_run": size}
 
 
 def bench_montecarlo(n=MC_N):

@@ -86,6 +86,15 @@ def readable_range(lo: float, hi: float) -> tuple[float, float]:
     return lo, hi
 
 
+def _finite_bounds(v: np.ndarray):
+    """(min, max) of the finite values of ``v``, or None when it has none."""
+    lo, hi = float(v.min()), float(v.max())
+    if math.isfinite(lo) and math.isfinite(hi):
+        return lo, hi
+    finite = v[np.isfinite(v)]
+    return (float(finite.min()), float(finite.max())) if finite.size else None
+
+
 def _y_ranges(runs: list[CheckedRun], plans: list[list[PlannedView]], extra: dict) -> dict[str, tuple]:
     """Per view name: a :func:`readable_range` over every run's recorded samples (every
     ``series_stride``-th) of the series in it."""
@@ -97,10 +106,11 @@ def _y_ranges(runs: list[CheckedRun], plans: list[list[PlannedView]], extra: dic
                 continue
             values = [run.series[k][rows] for k in view.keys if k in run.series] + \
                      [extra[run.name][k] for k in view.keys if k in extra.get(run.name, {})]
-            finite = [v[np.isfinite(v)] for v in values if np.isfinite(v).any()]
-            if not finite:
+            bounds = [_finite_bounds(v) for v in values]
+            bounds = [b for b in bounds if b is not None]
+            if not bounds:
                 continue
-            lo, hi = min(float(v.min()) for v in finite), max(float(v.max()) for v in finite)
+            lo, hi = min(b[0] for b in bounds), max(b[1] for b in bounds)
             cur = ranges.setdefault(view.name, [lo, hi])
             cur[0], cur[1] = min(cur[0], lo), max(cur[1], hi)
     return {name: readable_range(lo, hi) for name, (lo, hi) in ranges.items()}

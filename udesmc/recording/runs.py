@@ -168,8 +168,9 @@ def _time(where: str, value) -> np.ndarray:
     if not np.all(np.isfinite(time)):
         k = int(np.flatnonzero(~np.isfinite(time))[0])
         raise ConfigError(f"{where}: time[{k}] = {float(time[k])!r} is not allowed; allowed: finite seconds")
-    if np.any(np.diff(time) <= 0):
-        k = int(np.flatnonzero(np.diff(time) <= 0)[0])
+    steps = np.diff(time)
+    if np.any(steps <= 0):
+        k = int(np.flatnonzero(steps <= 0)[0])
         raise ConfigError(f"{where}: time[{k}:{k + 2}] = {fmt_value(time[k:k + 2])} is not allowed; "
                           "allowed: strictly increasing")
     return time
