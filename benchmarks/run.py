@@ -55,10 +55,12 @@ rerun_overhead_fraction, rrd_bytes_default_run
     of back-to-back pairs: simulate, then write), and the size of that ``run.rrd`` in bytes. (``rerun_overwrite_s``: writing over an
     existing ``run.rrd``, which adds the removal of the old file.)
 
-``--scaling`` instead writes ``scaling`` (wall time of a 0.05 s run against
+``--scaling`` instead writes the key ``scaling`` (wall time of a 0.05 s run against
 the batch size N = 1 .. 1024 for the batched engine, on the compiled loop and
 on ``mujoco.rollout``, with the physics bound N x steps / raw steps/s on one
-core and on every core) into the JSON and the figure ``scaling.png`` next to it.
+core and on every core) into the JSON (keeping the other keys of an existing file, so
+``--scaling --out bench.json`` after a full run adds it to that run's bench.json) and
+the figure ``scaling.png`` next to it.
 """
 
 from __future__ import annotations
@@ -455,7 +457,18 @@ def main(argv=None) -> int:
                 "rerun_overhead_fraction", "rrd_bytes_default_run")
     res["machine"]["load_average_1min_end"] = os.getloadavg()[0]
     res["elapsed_s"] = time.perf_counter() - t0
-    Path(args.out).write_text(json.dumps(res, indent=2) + "\n")
+    out = Path(args.out)
+    if args.scaling:  # into the "scaling" key of an existing bench.json, its other keys kept
+        scaling = {**res.pop("scaling"), **res}
+        try:
+            res = json.loads(out.read_text())
+            res = res if isinstance(res, dict) else {}
+        except (OSError, ValueError):
+            res = {}
+        res["scaling"] = scaling
+    tmp = out.with_name(f".{out.name}.partial")
+    tmp.write_text(json.dumps(res, indent=2) + "\n")
+    os.replace(tmp, out)
     for k in keys:
         print(f"{k:34s} {res[k]:.4g}" if res[k] is not None else f"{k:34s} -")
     if args.scaling:
