@@ -20,6 +20,7 @@ import numpy as np
 
 from udesmc import errors
 from udesmc.lti import zoh
+from udesmc.plants.linear import initial_state
 
 __all__ = ["LaggedLinearPlant"]
 
@@ -114,13 +115,9 @@ class LaggedLinearPlant:
 
     def reset(self, x0=None) -> None:
         n, N = self.n, self.batch
-        x0_arr = np.zeros(n) if x0 is None else np.asarray(x0, dtype=float)
-        if x0_arr.shape not in ((n,), (N, n), (1, n)):
-            raise errors.ConfigError(f"x0 has shape {x0_arr.shape}; allowed: ({n},) or ({N}, {n})")
-        if not np.all(np.isfinite(x0_arr)):
-            raise errors.ConfigError(f"x0 = {x0!r} is not allowed; allowed: finite reals")
+        x0_arr = initial_state(x0, n, N)
         self.X = np.zeros((N, n + 1))
-        self.X[:, :n] = np.broadcast_to(x0_arr, (N, n))
+        self.X[:, :n] = x0_arr
         self._pending = np.zeros((self._ring, N))  # ring buffer of the last max(n_i) + 1 commands
         self._k = 0
 

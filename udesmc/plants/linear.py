@@ -24,6 +24,16 @@ _GL_NODES = 0.5 * (1.0 + np.array([-np.sqrt(3.0 / 5.0), 0.0, np.sqrt(3.0 / 5.0)]
 _GL_WEIGHTS = 0.5 * np.array([5.0 / 9.0, 8.0 / 9.0, 5.0 / 9.0])
 
 
+def initial_state(x0, n: int, N: int) -> np.ndarray:
+    """x0 (None: zeros; (n,), (1, n) or (N, n), finite) as a new (N, n) array, or ConfigError."""
+    x0_arr = np.zeros(n) if x0 is None else np.asarray(x0, dtype=float)
+    if x0_arr.shape not in ((n,), (N, n), (1, n)):
+        raise errors.ConfigError(f"x0 has shape {x0_arr.shape}; allowed: ({n},) or ({N}, {n})")
+    if not np.all(np.isfinite(x0_arr)):
+        raise errors.ConfigError(f"x0 = {x0!r} is not allowed; allowed: finite reals")
+    return np.array(np.broadcast_to(x0_arr, (N, n)))
+
+
 class UncertainLinearPlant:
     """Batched uncertain LTI plant with a matched disturbance.
 
@@ -154,12 +164,7 @@ class SampledLinearPlant:
 
     def reset(self, x0=None) -> None:
         n, N = self.n, self.batch
-        x0_arr = np.zeros(n) if x0 is None else np.asarray(x0, dtype=float)
-        if x0_arr.shape not in ((n,), (N, n), (1, n)):
-            raise errors.ConfigError(f"x0 has shape {x0_arr.shape}; allowed: ({n},) or ({N}, {n})")
-        if not np.all(np.isfinite(x0_arr)):
-            raise errors.ConfigError(f"x0 = {x0!r} is not allowed; allowed: finite reals")
-        self.x = np.array(np.broadcast_to(x0_arr, (N, n)))
+        self.x = initial_state(x0, n, N)
 
     def state(self, out: np.ndarray) -> np.ndarray:
         out[:] = self.x

@@ -96,7 +96,27 @@ def _shift(index, offset: int):
     return slice(index.start + offset, index.stop + offset) if isinstance(index, slice) else index + offset
 
 
-class MujocoRig:
+class _Rig:
+    """What both rig plants share: the state (theta, alpha, theta_dot, alpha_dot), volts in, the
+    amplifier limit, and the disturbance sampled at the start of every physics step (MuJoCo applies it
+    there; the analytic rig holds it over the step)."""
+
+    n = 4
+    state_names = STATE_NAMES
+    input_unit = "V"
+    voltage_limit: float | None
+    timestep: float
+
+    @property
+    def input_limit(self) -> float | None:
+        return self.voltage_limit
+
+    def disturbance_offsets(self, substeps: int) -> np.ndarray:
+        """The times within a control period (s) at which d is sampled: the start of each physics step."""
+        return self.timestep * np.arange(substeps)
+
+
+class MujocoRig(_Rig):
     """N MuJoCo rigs (models may differ per plant), advanced in lockstep.
 
     Parameters
@@ -214,18 +234,6 @@ class MujocoRig:
         return k._replace(qpos=jit.addresses(k.qpos), qvel=jit.addresses(k.qvel), ctrl=jit.addresses(k.ctrl),
                           qfrc=jit.addresses(k.qfrc))
 
-    n = 4
-    state_names = STATE_NAMES
-    input_unit = "V"
-
-    @property
-    def input_limit(self) -> float | None:
-        return self.voltage_limit
-
-    def disturbance_offsets(self, substeps: int) -> np.ndarray:
-        """d is applied at the start of every physics step of the period."""
-        return self.timestep * np.arange(substeps)
-
     def step(self, voltage: np.ndarray, disturbance: np.ndarray) -> None:
         self.advance(voltage, np.asarray(disturbance)[:, None])
 
@@ -279,7 +287,7 @@ class MujocoRig:
             self._pool.close()
 
 
-class AnalyticRig:
+class AnalyticRig(_Rig):
     """N copies of the paper's linear model (eq. 41), stepped exactly (ZOH).
 
     ``x' = A_p x + B_p (sat(V) + d)`` with (A_p, B_p) from
@@ -305,18 +313,6 @@ class AnalyticRig:
         self._gam = np.stack(gam)
         self._shared = len(set(self.params)) == 1
         self.x = np.zeros((self.batch, 4))
-
-    n = 4
-    state_names = STATE_NAMES
-    input_unit = "V"
-
-    @property
-    def input_limit(self) -> float | None:
-        return self.voltage_limit
-
-    def disturbance_offsets(self, substeps: int) -> np.ndarray:
-        """d is held over every physics step of the period."""
-        return self.timestep * np.arange(substeps)
 
     def reset(self, x0=None) -> None:
         self.x = np.zeros((self.batch, 4)) if x0 is None else np.array(np.broadcast_to(np.asarray(x0, float), (self.batch, 4)))
