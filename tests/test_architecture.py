@@ -40,6 +40,9 @@ CONFINED = {"mujoco": ("udesmc.rig.builder", "udesmc.rig.validate", "udesmc.plan
                                                  ("runs", "scene", "blueprint", "stream", "reading"))}
 #: pyarrow (a dependency of rerun-sdk) builds Rerun's record batches, so it stays with rerun
 CONFINED["pyarrow"] = ("udesmc.recording.columns", "udesmc.recording.stream")
+#: numba (the optional extra udesmc[fast]) and its llvmlite: only the compilation module knows them
+CONFINED["numba"] = ("udesmc.jit",)
+CONFINED["llvmlite"] = ("udesmc.jit",)
 
 
 def _module_name(path: Path) -> str:

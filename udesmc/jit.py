@@ -137,12 +137,30 @@ def disabled():
             _state["off"] -= 1
 
 
-def cache_dir() -> Path:
-    """The folder of the compiled kernels: ``$UDESMC_CACHE_DIR`` (default ``$XDG_CACHE_HOME/udesmc`` or
-    ``~/.cache/udesmc``) / ``numba-<hash>``, the hash over numba's version and every kernel module's source."""
+#: LLVM optimisation level of the compiled loop unless ``NUMBA_OPT`` is set: -O1 compiles the rig's
+#: block in about 18 s against 23-25 s at numba's default -O3, and runs it as fast (its time is in
+#: mj_step); without fast-math every level keeps IEEE semantics, so the numbers are the same
+OPT_LEVEL = "1"
+
+
+def _numba():
+    """numba, imported with ``NUMBA_OPT`` defaulting to :data:`OPT_LEVEL` (numba reads it on import;
+    when numba is already imported, its own setting stays)."""
+    if "numba" not in sys.modules:
+        os.environ.setdefault("NUMBA_OPT", OPT_LEVEL)
     import numba
 
+    return numba
+
+
+def cache_dir() -> Path:
+    """The folder of the compiled kernels: ``$UDESMC_CACHE_DIR`` (default ``$XDG_CACHE_HOME/udesmc`` or
+    ``~/.cache/udesmc``) / ``numba-<hash>``, the hash over numba's version, its optimisation level and
+    every kernel module's source."""
+    numba = _numba()
+
     digest = hashlib.sha256(numba.__version__.encode())
+    digest.update(str(numba.config.OPT).encode())
     files = {Path(__file__)}
     for fn in [*_KERNELS, *_COMPILED]:
         mod = sys.modules.get(fn.__module__)
@@ -225,7 +243,7 @@ def first_use():
     """Around the first call of a compiled function in a process: one process at a time compiles (or
     loads) into the cache folder (an exclusive ``flock`` on its ``.compile.lock``), so that processes
     started together on a cold cache (pool or test workers) compile once; the others wait and load
-    what the first one wrote (about 0.4 s against 23 s of compilation). Without a writable cache
+    what the first one wrote (about 0.4 s against 17-25 s of compilation). Without a writable cache
     folder, or without ``fcntl``, no lock."""
     folder = _state.get("folder")
     try:
@@ -250,8 +268,7 @@ def compile(fn):
     with _LOCK:
         if fn in _COMPILED:
             return _COMPILED[fn]
-        import numba
-
+        numba = _numba()
         _build()
         _COMPILED[fn] = None  # its module joins the cache hash
         folder = cache_dir()
