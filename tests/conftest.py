@@ -6,15 +6,23 @@ The suite runs on every core with pytest-xdist (``-n auto --dist loadgroup`` in 
 together, so that a module's fixtures are made once, and every test of the shared quick chatter study
 (``tests/chatter/conftest.py``) in one group, so that the study runs once.
 
+A background process compiles (or loads) the compiled loop from the session's start
+(``pytest_configure``).
+
 Order (xdist hands out the groups in this order): the quick chatter study first (the longest group),
 then the files that never run the rig's compiled loop (the Sec. 5 plant, predictions, metrics,
 docs), then the rest. On a cold numba cache the first worker's study compiles the loop (about 18 s,
 ``udesmc.jit.first_use``) while the other worker runs those files instead of waiting for it.
 """
 
+import os
+import subprocess
+import sys
+
 import pytest
 
 import udesmc  # noqa: F401
+from udesmc import jit
 
 #: the group of the tests that use the session's quick chatter study
 QUICK_STUDY_GROUP = "quick_study"
@@ -26,6 +34,33 @@ WITHOUT_COMPILED_LOOP = (
     "tests/chatter/test_chatter_cycle_rule.py", "tests/interop/test_describing_function_crosscheck.py",
     "tests/interop/test_state_space.py", "tests/test_docs_links.py",
 )
+
+
+#: the compiled loop's warm-up, started with the session (see pytest_configure)
+_WARM_UP = "from udesmc.scale.montecarlo import warm_up; from udesmc.testbed.config import TestbedConfig; " \
+           "warm_up(TestbedConfig())"
+_warming: list = []
+
+
+def pytest_configure(config):
+    """In the session's main process (not in an xdist worker): compile or load the compiled loop in a
+    background process from the start, so that on a cold cache its compilation runs while the
+    workers start and run their first files; a test that needs the loop meanwhile waits for it
+    (``jit.first_use``) instead of compiling it again."""
+    if hasattr(config, "workerinput") or not jit.available():
+        return
+    _warming.append(subprocess.Popen([sys.executable, "-c", _WARM_UP], stdout=subprocess.DEVNULL,
+                                     stderr=subprocess.DEVNULL, env=dict(os.environ)))
+
+
+def pytest_unconfigure(config):
+    for proc in _warming:
+        try:
+            proc.wait(timeout=120)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    _warming.clear()
 
 
 def _file(item) -> str:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy import signal
 
 __all__ = ["zoh"]
 
@@ -26,6 +25,9 @@ def zoh(A, B, h: float) -> tuple[np.ndarray, np.ndarray]:
         exponential of the augmented matrix ``[[A, B], [0, 0]] h``
         (``scipy.signal.cont2discrete``, method ``"zoh"``).
     """
+    from scipy import signal  # here: modules that the configuration layer imports use this one, and a
+    # command that stops at a bad setting should not pay scipy.signal's 0.5 s import
+
     A = np.asarray(A, dtype=float)
     B = np.asarray(B, dtype=float)
     B2 = B[:, None] if B.ndim == 1 else B

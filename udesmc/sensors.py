@@ -26,7 +26,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 
 from udesmc import errors, jit
 
@@ -95,6 +94,9 @@ class Sensors:
         highpass = config.velocity == "highpass"
         ad, bd, cd, dd = np.zeros((2, 2)), np.zeros(2), np.zeros(2), 0.0
         if highpass:
+            from scipy import signal  # here: the configuration layer imports this module, and a command
+            # that stops at a bad setting should not pay scipy.signal's 0.5 s import
+
             wc, z = 2 * math.pi * config.highpass_cutoff_hz, config.highpass_damping
             num, den = [wc * wc, 0.0], [1.0, 2 * z * wc, wc * wc]
             A, B, C, D = signal.tf2ss(num, den)

@@ -11,19 +11,18 @@
   :mod:`udesmc.control.implicit_smc`.
 """
 
-from udesmc.control.smc import (
-    BRANCH_INSIDE,
-    BRANCH_OUTSIDE,
-    GATE_VARIABLES,
-    INTEGRATOR_POLICIES,
-    INTEGRATOR_RULES,
-    LAWS,
-    SURFACES,
-    ControllerConfig,
-    SlidingModeController,
-)
-
 __all__ = [
     "BRANCH_INSIDE", "BRANCH_OUTSIDE", "GATE_VARIABLES", "INTEGRATOR_POLICIES",
     "INTEGRATOR_RULES", "LAWS", "SURFACES", "ControllerConfig", "SlidingModeController",
 ]
+
+
+def __getattr__(name):
+    """The names of :mod:`udesmc.control.smc` above, imported on first use: the configuration layer
+    imports :mod:`udesmc.control.registry`, and a command that stops at a bad setting should not pay
+    for the laws' imports (scipy.signal alone takes 0.5 s)."""
+    if name in __all__:
+        from udesmc.control import smc
+
+        return getattr(smc, name)
+    raise AttributeError(f"module 'udesmc.control' has no attribute {name!r}")

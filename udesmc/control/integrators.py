@@ -17,7 +17,6 @@ sample time h with :func:`scipy.signal.cont2discrete`:
 from __future__ import annotations
 
 import numpy as np
-from scipy import signal
 
 from udesmc import errors
 
@@ -49,6 +48,9 @@ class IntegratorChain:
             ac, bc = np.zeros((1, 1)), np.ones((1, 1))
         else:
             ac, bc = np.array([[0.0, 0.0], [1.0, 0.0]]), np.array([[1.0], [0.0]])
+        from scipy import signal  # here: the configuration layer reads this package's option names, and
+        # a command that stops at a bad setting should not pay scipy.signal's 0.5 s import
+
         method = {"euler": "euler", "backward_diff": "backward_diff"}.get(rule, rule)
         ad, bd, cd, dd, _ = signal.cont2discrete((ac, bc, np.eye(order), np.zeros((order, 1))),
                                                  self.h, method=method)

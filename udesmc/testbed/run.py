@@ -30,7 +30,6 @@ from pathlib import Path
 from udesmc import errors
 from udesmc.reports import OutputFolder, ReportWriter, package_versions
 from udesmc.testbed import config as cfgmod
-from udesmc.testbed.scenario import TAU_LAYER, resolved_eps, recording_series, response_metrics, run_scenarios
 
 
 def default_out_dir() -> Path:
@@ -88,6 +87,7 @@ def run_recording(config: cfgmod.TestbedConfig, traj, offset: int = 0, metrics=N
     block starting at sample ``offset`` of a live stream) with the rates, gain, limit and
     configuration of ``config``."""
     from udesmc import recording
+    from udesmc.testbed.scenario import recording_series
 
     h = config.controller.sample_time
     t_end = round(config.run.t_final / h) * h
@@ -122,7 +122,10 @@ def run(config_file=None, assignments=(), out=None, spawn: bool = False, progres
 
 
 def _run(config, out_dir: Path, url, spawn, progress, connect, warn):
+    # here, not at the top: a command that stops at a bad setting should not pay for importing the
+    # simulation (scipy.signal alone takes 0.5 s)
     from udesmc import recording  # the only rerun user
+    from udesmc.testbed.scenario import TAU_LAYER, resolved_eps, response_metrics, run_scenarios
 
     rrd = out_dir / "run.rrd"
     h = config.controller.sample_time
