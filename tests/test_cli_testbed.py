@@ -151,6 +151,17 @@ def test_config_error_through_the_executable_has_no_traceback(tmp_path):
     assert not out.exists()
 
 
+def test_a_bad_setting_stops_before_the_simulation_is_imported(tmp_path):
+    """`udesmc run` with a bad --set exits 2 without importing scipy.signal, MuJoCo's rollout or numba:
+    the settings are checked before the simulation is loaded (the error comes in about 0.3 s, not 1 s)."""
+    code = ("import sys; from udesmc import cli; rc = cli.main(['run', '--set', 'sensors.seed=-1', '--out', "
+            f"{str(tmp_path / 'out')!r}]); print(rc, *[m in sys.modules for m in "
+            "('scipy.signal', 'numba', 'mujoco.rollout', 'udesmc.simulation')])")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert proc.stdout.split() == ["2", "False", "False", "False", "False"], (proc.stdout, proc.stderr)
+    assert not (tmp_path / "out").exists()
+
+
 @pytest.mark.parametrize("item", ["controller.law=foo", "controller.k=-1", "controller.tau=0"])
 def test_controller_value_errors_name_the_config_key(item, tmp_path, capsys):
     """A bad controller value is exit 2 with one line naming the key as the user wrote it
