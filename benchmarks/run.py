@@ -52,8 +52,9 @@ solve_ivp_speedup
 rerun_overhead_fraction, rrd_bytes_default_run
     Writing the single run's Rerun recording as ``udesmc run`` writes it (into a new
     file, as the default run's new folder), as a fraction of its simulation time (median
-    of back-to-back pairs: simulate, then write), and the size of that ``run.rrd`` in bytes. (``rerun_overwrite_s``: writing over an
-    existing ``run.rrd``, which adds the removal of the old file.)
+    of back-to-back pairs: simulate, then write), and the size of that ``run.rrd`` in
+    bytes. (``rerun_overwrite_s``: writing over an existing ``run.rrd``, which adds the
+    removal of the old file.)
 
 ``--scaling`` instead writes the key ``scaling`` (wall time of a 0.05 s run against
 the batch size N = 1 .. 1024 for the batched engine, on the compiled loop and

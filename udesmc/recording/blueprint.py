@@ -87,7 +87,9 @@ def readable_range(lo: float, hi: float) -> tuple[float, float]:
 
 
 def _finite_bounds(v: np.ndarray):
-    """(min, max) of the finite values of ``v``, or None when it has none."""
+    """(min, max) of the finite values of ``v``, or None when it has none (or no values)."""
+    if v.size == 0:
+        return None
     lo, hi = float(v.min()), float(v.max())
     if math.isfinite(lo) and math.isfinite(hi):
         return lo, hi
