@@ -438,6 +438,7 @@ def main(argv=None) -> int:
     ap.add_argument("--scaling", action="store_true", help="write the scaling figure and table instead")
     ap.add_argument("--montecarlo-n", type=int, default=MC_N, help=f"plants of the Monte Carlo timing (default {MC_N})")
     args = ap.parse_args(argv)
+    os.environ[jit.ENV_WAIT] = "1"  # time the compiled path, even while another process compiles it
     t0 = time.perf_counter()
     res = {"machine": machine(), "versions": package_versions(), "repeats": args.repeats,
            "openblas_num_threads": os.environ.get("OPENBLAS_NUM_THREADS")}

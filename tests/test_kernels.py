@@ -15,6 +15,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -31,6 +32,13 @@ from udesmc.testbed.scenario import build, run_scenarios
 numba = pytest.importorskip("numba", reason="the compiled path needs the extra udesmc[fast]")
 
 SHORT = ["run.t_final=0.2"]
+
+
+@pytest.fixture(autouse=True)
+def wait_for_the_compiled_path(monkeypatch):
+    """These tests compare the compiled path with the numpy path, so a run here waits for another
+    process's compilation instead of taking the numpy path meanwhile (jit.claim_first_use)."""
+    monkeypatch.setenv(jit.ENV_WAIT, "1")
 TOL = 1e-12
 
 
@@ -173,19 +181,25 @@ def test_address_access_reads_and_writes_the_arrays_themselves():
         jit.addresses([np.arange(6.0)[::2]])
 
 
-def test_a_kernel_change_moves_the_cache_folder(monkeypatch, tmp_path):
-    """The cache folder is named after the source of every kernel module: editing any kernel recompiles."""
+def test_the_cache_folder_follows_the_kernel_sources_and_is_the_same_in_every_process(monkeypatch, tmp_path):
+    """The cache folder is named after the source of every module with compiled code, found by its
+    source rather than by what a process has imported: editing one recompiles, and a process that
+    imports nothing but udesmc.jit computes the folder of this one (so they share one cache)."""
     monkeypatch.setenv(jit.ENV_CACHE, str(tmp_path))
+    monkeypatch.setattr(jit, "_COMPILED", {fn: d for fn, d in jit._COMPILED.items()
+                                           if fn.__module__.startswith("udesmc.")})
+    root = Path(jit.__file__).parent
+    names = {p.relative_to(root).as_posix() for p in jit._kernel_sources()}
+    assert {"jit.py", "sensors.py", "signals.py", "plants/rig.py", "control/smc_kernel.py",
+            "simulation/kernel.py"} <= names
     before = jit.cache_dir()
     assert before.parent == tmp_path and before.name.startswith("numba-")
+    other = subprocess.run([sys.executable, "-c", "from udesmc import jit; print(jit.cache_dir())"],
+                           capture_output=True, text=True, timeout=60, env=dict(os.environ))
+    assert other.stdout.strip() == str(before), other.stderr
     fake = tmp_path / "k.py"
     fake.write_text("x = 1\n")
-    mod = type(sys)("udesmc_fake_kernel_module")
-    mod.__file__ = str(fake)
-    monkeypatch.setitem(sys.modules, mod.__name__, mod)
-    fn = lambda: None  # noqa: E731
-    fn.__module__ = mod.__name__
-    monkeypatch.setattr(jit, "_KERNELS", [*jit._KERNELS, fn])
+    monkeypatch.setitem(jit._state, "sources", [*jit._kernel_sources(), fake])
     first = jit.cache_dir()
     fake.write_text("x = 2\n")
     assert first != before and jit.cache_dir() != first
@@ -219,3 +233,34 @@ def test_first_use_waits_while_another_process_holds_the_compile_lock():
         fcntl.flock(other, fcntl.LOCK_UN)
     worker.join(5)
     assert blocked and entered.is_set()
+
+
+def test_a_first_run_takes_the_numpy_path_while_another_process_compiles(monkeypatch):
+    """A process's first compiled run does not wait for another process's compilation: while the
+    compile lock is held elsewhere, claim() gives None and the run takes the numpy path, with the
+    numbers of the numpy path; once the lock is free, the compiled path is taken again."""
+    import fcntl
+
+    monkeypatch.delenv(jit.ENV_WAIT)
+    monkeypatch.setitem(jit._state, "loaded", False)  # as in a fresh process
+    configs = [apply_overrides(Config(), SHORT)]
+    parts = build(configs)
+    body = CompiledBody.of(parts.plant, parts.sensors, parts.reference_model, parts.controller,
+                           parts.controller.kernel_signals)
+    assert body is not None
+    folder = jit._state.get("folder")
+    if folder is None:
+        pytest.skip("no writable cache folder: no compile lock")
+    with open(folder / ".compile.lock", "a") as other:
+        fcntl.flock(other, fcntl.LOCK_EX)
+        try:
+            assert body.claim() is None
+            meanwhile = run_scenarios(configs).trajectory
+        finally:
+            fcntl.flock(other, fcntl.LOCK_UN)
+    with jit.disabled():
+        numpy_path = run_scenarios(configs).trajectory
+    _assert_same(numpy_path, meanwhile)
+    claimed = body.claim()
+    assert claimed is body
+    claimed._claim.close()

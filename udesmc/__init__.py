@@ -12,5 +12,8 @@ import os as _os
 # docs/assumptions.md, [perf]). OpenBLAS reads the variable when numpy loads it, so this holds
 # when udesmc is imported first (the ``udesmc`` command, the tests); a value set by the user wins.
 _os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+# numba's LLVM level for the compiled loop (udesmc/jit.py, OPT_LEVEL): -O1 compiles in 18 s, not 25 s,
+# and runs as fast; set here, like the line above, so that it holds however numba is first imported
+_os.environ.setdefault("NUMBA_OPT", "1")
 
 __version__ = "0.1.0"

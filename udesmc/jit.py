@@ -17,9 +17,11 @@ Nothing here imports numba before the compiled path is first used
 (:func:`compile`); ``UDESMC_JIT=0`` in the environment (or :func:`disabled`)
 keeps every run on the numpy path. Compiled code is cached on disk
 (``cache=True``) in :func:`cache_dir`, a folder named after a hash of numba's
-version and of the source of every module holding a kernel, so a changed
-kernel in any module is recompiled (numba itself checks only the file of the
-compiled function).
+version, its optimisation level and the source of every module of the package
+with compiled code, so a changed kernel in any module is recompiled (numba
+itself checks only the file of the compiled function). One process at a time
+compiles into it (:func:`first_use`); a process's first run does not wait for
+another's compilation but takes the numpy path (:func:`claim_first_use`).
 """
 
 from __future__ import annotations
@@ -137,15 +139,18 @@ def disabled():
             _state["off"] -= 1
 
 
-#: LLVM optimisation level of the compiled loop unless ``NUMBA_OPT`` is set: -O1 compiles the rig's
-#: block in about 18 s against 23-25 s at numba's default -O3, and runs it as fast (its time is in
-#: mj_step); without fast-math every level keeps IEEE semantics, so the numbers are the same
+#: LLVM optimisation level of the compiled loop unless ``NUMBA_OPT`` is set (``udesmc/__init__.py``
+#: sets the default, so that it holds wherever udesmc is imported before numba): -O1 compiles the
+#: rig's block in about 18 s against 23-25 s at numba's default -O3, and runs it as fast (its time is
+#: in mj_step); without fast-math every level keeps IEEE semantics, so the numbers are the same
 OPT_LEVEL = "1"
+#: what marks a module of the package that holds compiled code (its source joins the cache hash)
+_KERNEL_MARKS = ("jit.kernel", "jit.state(", "jit.compile(", "jit.role(")
 
 
 def _numba():
     """numba, imported with ``NUMBA_OPT`` defaulting to :data:`OPT_LEVEL` (numba reads it on import;
-    when numba is already imported, its own setting stays)."""
+    when numba is already imported, its own setting stays, and the cache hash records it)."""
     if "numba" not in sys.modules:
         os.environ.setdefault("NUMBA_OPT", OPT_LEVEL)
     import numba
@@ -153,20 +158,32 @@ def _numba():
     return numba
 
 
+def _kernel_sources() -> list[Path]:
+    """The package's modules that hold compiled code, this one included, found by their source (the
+    same list in every process, whatever it has imported), plus the files of compiled functions
+    defined elsewhere (a test's)."""
+    if "sources" not in _state:
+        root = Path(__file__).parent
+        _state["sources"] = [Path(__file__)] + sorted(
+            f for f in root.rglob("*.py") if f != Path(__file__)
+            and any(mark in f.read_text(encoding="utf-8", errors="replace") for mark in _KERNEL_MARKS))
+    files = set(_state["sources"])
+    for fn in _COMPILED:
+        path = getattr(sys.modules.get(fn.__module__), "__file__", None)
+        if path:
+            files.add(Path(path))
+    return sorted(files)
+
+
 def cache_dir() -> Path:
     """The folder of the compiled kernels: ``$UDESMC_CACHE_DIR`` (default ``$XDG_CACHE_HOME/udesmc`` or
     ``~/.cache/udesmc``) / ``numba-<hash>``, the hash over numba's version, its optimisation level and
-    every kernel module's source."""
+    the source of every module with compiled code (:func:`_kernel_sources`)."""
     numba = _numba()
 
     digest = hashlib.sha256(numba.__version__.encode())
     digest.update(str(numba.config.OPT).encode())
-    files = {Path(__file__)}
-    for fn in [*_KERNELS, *_COMPILED]:
-        mod = sys.modules.get(fn.__module__)
-        if getattr(mod, "__file__", None):
-            files.add(Path(mod.__file__))
-    for path in sorted(files):
+    for path in _kernel_sources():
         digest.update(str(path.name).encode())
         digest.update(path.read_bytes())
     root = os.environ.get(ENV_CACHE) or os.path.join(os.environ.get("XDG_CACHE_HOME") or
@@ -238,13 +255,19 @@ def _overload_role(overload, name: str, stub) -> None:
     overload(stub, jit_options=JIT_OPTIONS, strict=False)(typer)
 
 
+#: environment switch: "1" makes the first compiled run of a process wait for another process's
+#: compilation instead of taking the numpy path meanwhile (the tests of the compiled path set it)
+ENV_WAIT = "UDESMC_JIT_WAIT"
+
+
 @contextlib.contextmanager
-def first_use():
+def first_use(blocking: bool = True):
     """Around the first call of a compiled function in a process: one process at a time compiles (or
     loads) into the cache folder (an exclusive ``flock`` on its ``.compile.lock``), so that processes
-    started together on a cold cache (pool or test workers) compile once; the others wait and load
-    what the first one wrote (about 0.4 s against 17-25 s of compilation). Without a writable cache
-    folder, or without ``fcntl``, no lock."""
+    started together on a cold cache (pool or test workers) compile once; the others load what the
+    first one wrote (about 0.4 s against 17-25 s of compilation). Yields True when this process holds
+    the lock (or there is none: no writable cache folder, or no ``fcntl``); with ``blocking=False``
+    it yields False at once while another process holds it."""
     folder = _state.get("folder")
     try:
         import fcntl
@@ -253,14 +276,41 @@ def first_use():
     except (ImportError, OSError):
         fh = None
     if fh is None:
-        yield
+        yield True
         return
     with fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
         try:
-            yield
+            fcntl.flock(fh, fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
+        except BlockingIOError:
+            yield False
+            return
+        try:
+            yield True
         finally:
             fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+#: :func:`claim_first_use`: take the lock at the first call, waiting for it
+WAIT = "wait"
+
+
+def claim_first_use():
+    """How a run's first compiled call takes the compile lock: an open :class:`contextlib.ExitStack`
+    already holding it (close it after that call), :data:`WAIT` (take it then, waiting for another
+    process's compilation: a process that has run compiled code before, or ``UDESMC_JIT_WAIT=1``),
+    or None while another process compiles into the cache (the caller takes the numpy path)."""
+    if _state.get("loaded") or os.environ.get(ENV_WAIT) == "1":
+        return WAIT
+    stack = contextlib.ExitStack()
+    if stack.enter_context(first_use(blocking=False)):
+        return stack
+    stack.close()
+    return None
+
+
+def mark_loaded() -> None:
+    """Record that this process has run compiled code (its later first calls wait for the lock)."""
+    _state["loaded"] = True
 
 
 def compile(fn):

@@ -77,6 +77,7 @@ class CompiledBody:
         self.n_signals = n_signals
         self.fn = jit.compile(run_block)
         self.warm = False
+        self._claim = jit.WAIT  # claim() sets how the first call takes the compile lock
 
     @classmethod
     def of(cls, plant, sensors, reference_model, controller, signal_names):
@@ -96,6 +97,15 @@ class CompiledBody:
         states[2] = states[2] if reference_model is not None else NoModel(None)
         return cls(parts, tuple(states), len(signal_names))
 
+    def claim(self):
+        """This body, ready for its run, or None for the numpy path: at a process's first compiled run
+        the compile lock is taken now, and while another process compiles into the cache the run
+        takes the numpy path (the same numbers) instead of waiting for it (:func:`udesmc.jit.claim_first_use`)."""
+        if self.warm:
+            return self
+        self._claim = jit.claim_first_use()
+        return self if self._claim is not None else None
+
     def run(self, k0, k1, samples, h, tk, xb, ub, zb, rb, sb, pending, dq):
         """Run samples k0 .. k1 - 1 (times ``tk``) into the block buffers."""
         B, N = len(tk), xb.shape[1]
@@ -107,7 +117,17 @@ class CompiledBody:
         if self.warm:
             self.fn(*args)
             return
-        with warnings.catch_warnings(), jit.first_use():  # numba's notes while it compiles (or loads) the block
-            warnings.simplefilter("ignore")
-            self.fn(*args)
+        claim, self._claim = self._claim, jit.WAIT
+        try:
+            with warnings.catch_warnings():  # numba's notes while it compiles (or loads) the block
+                warnings.simplefilter("ignore")
+                if claim is jit.WAIT:
+                    with jit.first_use():
+                        self.fn(*args)
+                else:  # the lock taken in claim()
+                    self.fn(*args)
+        finally:
+            if claim is not jit.WAIT:
+                claim.close()
+        jit.mark_loaded()
         self.warm = True

@@ -129,6 +129,7 @@ def closed_loop(plant, controller, t_final: float, *, sensors=None, disturbance=
     block = min(BLOCK, samples)
     compiled = CompiledBody.of(plant, sensors, reference_model, controller,
                                getattr(controller, "kernel_signals", None))
+    compiled = compiled.claim() if compiled is not None else None
     xb = np.zeros((block, N, n))      # the state is always buffered: the divergence check needs it
     ub = np.zeros((block, N))
     sig_buf: dict[str, np.ndarray] | None = None
