@@ -52,9 +52,10 @@ solve_ivp_speedup
 rerun_overhead_fraction, rrd_bytes_default_run
     Writing the single run's Rerun recording as ``udesmc run`` writes it (into a new
     file, as the default run's new folder), as a fraction of its simulation time (median
-    of back-to-back pairs: simulate, then write), and the size of that ``run.rrd`` in
+    of ``RERUN_PAIRS`` back-to-back pairs: simulate, then write), and the size of that ``run.rrd`` in
     bytes. (``rerun_overwrite_s``: writing over an existing ``run.rrd``, which adds the
-    removal of the old file.)
+    removal of the old file; ``rerun_import_s``: ``import rerun`` in a fresh interpreter,
+    which a ``udesmc run`` pays once on top, outside this fraction.)
 
 ``--scaling`` instead writes the key ``scaling`` (wall time of a 0.05 s run against
 the batch size N = 1 .. 1024 for the batched engine, on the compiled loop and
@@ -73,6 +74,7 @@ import os
 import platform
 import resource
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -237,6 +239,10 @@ def bench_batched(repeats):
     return info
 
 
+#: back-to-back pairs (simulate, write) of rerun_overhead_fraction
+RERUN_PAIRS = 7
+
+
 def bench_rerun(single, repeats):
     """The recording's write time over the simulation's, in back-to-back pairs (simulate, then write)."""
     from udesmc.recording import write_recording
@@ -247,7 +253,9 @@ def bench_rerun(single, repeats):
     ratios, writes, sims = [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         write_recording(Path(tmp) / "warm" / "run.rrd", [rec])  # Rerun's first stream in this process
-        for i in range(repeats):
+        # a 40-60 ms write against a 1 s run: the machine's noise moves single pairs by 20 %, so this
+        # ratio takes more pairs than the others (RERUN_PAIRS, at least --repeats)
+        for i in range(max(repeats, RERUN_PAIRS)):
             t_sim, _, _, _ = timed(loop, 1)
             # a new file each time, as the default `udesmc run` writes into a new timestamped folder;
             # writing over an existing run.rrd adds the removal of the old file (rerun_overwrite_s)
@@ -259,7 +267,11 @@ def bench_rerun(single, repeats):
         size = path.stat().st_size
         over, _, _, _ = timed(lambda: write_recording(path, [rec]), repeats)
     run_metrics(traj, cfg.plant.voltage_limit or None)  # part of a run, not of the recording
+    code = "import time; t = time.perf_counter(); import rerun; print(time.perf_counter() - t)"
+    imports = [float(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                                    check=True).stdout) for _ in range(repeats)]
     return {"rerun_overhead_fraction": statistics.median(ratios), "rerun_overhead_fraction_pairs": ratios,
+            "rerun_import_s": statistics.median(imports),
             "rerun_write_s": statistics.median(writes), "rerun_overwrite_s": over,
             "rerun_simulation_s": statistics.median(sims), "rrd_bytes_default_run": size}
 
