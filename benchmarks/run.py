@@ -51,11 +51,12 @@ solve_ivp_speedup
     one run, N = 1, the eps = 0.02 sinusoidal case, at its own coarsest h.)
 rerun_overhead_fraction, rrd_bytes_default_run
     Writing the single run's Rerun recording as ``udesmc run`` writes it (into a new
-    file, as the default run's new folder), as a fraction of its simulation time (median
-    of ``RERUN_PAIRS`` back-to-back pairs: simulate, then write), and the size of that ``run.rrd`` in
-    bytes. (``rerun_overwrite_s``: writing over an existing ``run.rrd``, which adds the
-    removal of the old file; ``rerun_import_s``: ``import rerun`` in a fresh interpreter,
-    which a ``udesmc run`` pays once on top, outside this fraction.)
+    file, as the default run's new folder), as a fraction of its simulation time
+    (median of ``RERUN_PAIRS`` back-to-back pairs: simulate, then write), and the size
+    of that ``run.rrd`` in bytes. (``rerun_overwrite_s``: writing over an existing
+    ``run.rrd``, which adds the removal of the old file; ``rerun_import_s``: ``import
+    rerun`` in a fresh interpreter, which a ``udesmc run`` pays once on top, outside
+    this fraction.)
 
 ``--scaling`` instead writes the key ``scaling`` (wall time of a 0.05 s run against
 the batch size N = 1 .. 1024 for the batched engine, on the compiled loop and
