@@ -150,3 +150,22 @@ def test_no_repository_file_refers_to_the_outside_reference_folder():
             if OUTSIDE_FOLDER in line:
                 offenders.append(f"{path.relative_to(REPO)}:{number}: {line.strip()[:100]}")
     assert not offenders, "references to a folder outside the repository:\n" + "\n".join(offenders)
+
+
+_TEST_PATH = re.compile(r"(?<![\w./-])(tests/[\w/]+\.py)\b")
+
+
+def test_every_test_file_named_in_the_code_and_docs_exists():
+    """Every ``tests/....py`` that a module, a doc or the benchmarks name (as where a claim is tested)
+    is a file of the repository."""
+    missing = []
+    for name in ("README.md", "docs", "udesmc", "benchmarks"):
+        root = REPO / name
+        for path in [root] if root.is_file() else sorted(root.rglob("*")):
+            if not path.is_file() or path.suffix not in {".md", ".py", ".toml"}:
+                continue
+            for number, line in enumerate(path.read_text(encoding="utf-8", errors="replace").splitlines(), 1):
+                for match in _TEST_PATH.finditer(line):
+                    if not (REPO / match.group(1)).is_file():
+                        missing.append(f"{path.relative_to(REPO)}:{number}: {match.group(1)}")
+    assert not missing, "test files that do not exist:\n" + "\n".join(missing)

@@ -7,7 +7,7 @@ squares for the tracking RMS, maxima, counts, and the applied voltage and sigma
 over the chatter window (the spectral metrics need the whole window). Memory:
 16 bytes per plant and sample of the window (0.8 of a default 10 s run) against
 about 300 for a full trajectory. The numbers equal those of ``run_metrics`` on
-the full trajectory (``tests/scale/test_online.py``): the sums of squares
+the full trajectory (``tests/scale/test_montecarlo.py``): the sums of squares
 carry the running sum into each block's reduction, so the rows are added in
 the same order; the true lumped uncertainty is computed per block, which may
 change its last bit.
