@@ -30,7 +30,7 @@ from udesmc.parallel import map_or_serial
 from udesmc.reports import load_definition, locked_output, package_versions
 from udesmc.testbed import config as cfgmod
 from udesmc.testbed.scenario import (CHATTER_WINDOW_START, HF_CUTOFF_HZ, nominal_parameters, response_metrics,
-                                     run_scenarios, true_parameters)
+                                     run_scenarios, true_parameters, with_cycle_frequency)
 
 __all__ = ["compare", "run_compare", "scenario_config"]
 
@@ -73,12 +73,12 @@ def _run_one(item):
         return key, entry, None
     tr, m = res.trajectory, res.metrics[0]
     r = response_metrics(tr, config, rule)[0]
-    ch = m["chatter"]
+    ch = with_cycle_frequency(m["chatter"], r["hf_rms_volts"], rule)
     entry = {"status": r["status"],
              "model_following_rms": m["tracking_rms"]["x1"] if follows else None,
              "rms_y_minus_r": r["rms_y_minus_r"], "step": r["step"],
              "tv_u": ch["tv_rate"], "e_hf": ch["hf_ratio"], "hf_rms_volts": r["hf_rms_volts"],
-             "f_ch_hz": ch["f_ch_hz"], "max_abs_u": m["max_abs_control"],
+             "f_ch_hz": ch["f_ch_hz"], "f_dominant_hz": ch["f_dominant_hz"], "max_abs_u": m["max_abs_control"],
              "saturation_fraction": m["saturation_fraction"], "diverged_at_s": None,
              "seconds": time.perf_counter() - t0}
     stride = max(1, tr.t.size // TRACE_POINTS)

@@ -125,7 +125,8 @@ def _run(config, out_dir: Path, url, spawn, progress, connect, warn):
     # here, not at the top: a command that stops at a bad setting should not pay for importing the
     # simulation (scipy.signal alone takes 0.5 s)
     from udesmc import recording  # the only rerun user
-    from udesmc.testbed.scenario import TAU_LAYER, resolved_eps, response_metrics, run_scenarios
+    from udesmc.testbed.scenario import (TAU_LAYER, resolved_eps, response_metrics, run_scenarios,
+                                         with_cycle_frequency)
 
     rrd = out_dir / "run.rrd"
     h = config.controller.sample_time
@@ -161,6 +162,7 @@ def _run(config, out_dir: Path, url, spawn, progress, connect, warn):
     t_sim = time.perf_counter() - t0
     traj = result.trajectory
     m = {**result.metrics[0], **response_metrics(traj, config)[0]}
+    m["chatter"] = with_cycle_frequency(m["chatter"], m["hf_rms_volts"])
     errors.check_finite_metrics(m, "metric")
     if live is not None:
         note = live.close(m)

@@ -226,6 +226,17 @@ def run_metrics(traj: Trajectory, voltage_limit: float | None) -> list[dict]:
     return out
 
 
+def with_cycle_frequency(chatter: dict, hf_rms_volts: float, rule: metrics.StatusRule | None = None) -> dict:
+    """One run's ``chatter`` metrics (:func:`run_metrics`) with ``f_ch_hz`` the chatter frequency only
+    where there is a cycle (the status rule's thresholds, :func:`udesmc.metrics.cycle_frequency`),
+    else None, and ``f_dominant_hz`` the Welch peak of the voltage in every case (without a cycle
+    that is the slow motion: the link mode, the reference step)."""
+    rule = rule or metrics.StatusRule()
+    dominant = chatter["f_ch_hz"]
+    cycle = metrics.cycle_frequency(rule, dominant, chatter["hf_ratio"], hf_rms_volts)[0]
+    return {**chatter, "f_ch_hz": cycle, "f_dominant_hz": dominant}
+
+
 def response_metrics(traj: Trajectory, config: TestbedConfig, rule: metrics.StatusRule | None = None) -> list[dict]:
     """Per run: the step response of y = theta + alpha and the figures a side-by-side comparison needs.
 
