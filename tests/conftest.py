@@ -43,10 +43,14 @@ _warming: list = []
 
 
 def pytest_configure(config):
-    """In the session's main process (not in an xdist worker): compile or load the compiled loop in a
+    """MuJoCo's log off in every test process. In the session's main process (not in an xdist
+    worker): compile or load the compiled loop in a
     background process from the start, so that on a cold cache its compilation runs while the
     workers start and run their first files; a test that needs the loop meanwhile waits for it
     (``jit.first_use``) instead of compiling it again."""
+    from udesmc.rig.builder import quiet_mujoco_log
+
+    quiet_mujoco_log()  # as the commands do: no MUJOCO_LOG.TXT from the tests' own runs (and their forks)
     if hasattr(config, "workerinput") or not jit.available():
         return
     _warming.append(subprocess.Popen([sys.executable, "-c", _WARM_UP], stdout=subprocess.DEVNULL,
