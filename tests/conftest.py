@@ -7,12 +7,13 @@ together, so that a module's fixtures are made once, and every test of the share
 (``tests/chatter/conftest.py``) in one group, so that the study runs once.
 
 A background process compiles (or loads) the compiled loop from the session's start
-(``pytest_configure``).
+(``pytest_configure``); on a cold numba cache (about 18 s) the runs that start meanwhile take the
+numpy path, with the same numbers (``udesmc.jit.claim_first_use``), except in the tests of the
+compiled path, which wait for it.
 
 Order (xdist hands out the groups in this order): the quick chatter study first (the longest group),
 then the files that never run the rig's compiled loop (the Sec. 5 plant, predictions, metrics,
-docs), then the rest. On a cold numba cache the first worker's study compiles the loop (about 18 s,
-``udesmc.jit.first_use``) while the other worker runs those files instead of waiting for it.
+docs), then the rest.
 """
 
 import os
@@ -44,10 +45,8 @@ _warming: list = []
 
 def pytest_configure(config):
     """MuJoCo's log off in every test process. In the session's main process (not in an xdist
-    worker): compile or load the compiled loop in a
-    background process from the start, so that on a cold cache its compilation runs while the
-    workers start and run their first files; a test that needs the loop meanwhile waits for it
-    (``jit.first_use``) instead of compiling it again."""
+    worker): compile or load the compiled loop in a background process from the start, so that
+    on a cold cache its compilation runs while the workers start and run their first files."""
     from udesmc.rig.builder import quiet_mujoco_log
 
     quiet_mujoco_log()  # as the commands do: no MUJOCO_LOG.TXT from the tests' own runs (and their forks)
