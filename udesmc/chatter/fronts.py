@@ -32,7 +32,7 @@ from udesmc import errors, metrics
 from udesmc.chatter import fronts_analysis as FA
 from udesmc.chatter.plan import Definition, with_controller, with_t_final
 from udesmc.chatter.sweeps import SWEEPS
-from udesmc.control.registry import controller_class, is_builtin, resolve_path
+from udesmc.control.registry import controller_class, plugin_laws
 from udesmc.parallel import map_or_serial
 from udesmc.signals import Disturbance, DisturbanceBank
 from udesmc.testbed import config as cfgmod
@@ -89,16 +89,7 @@ def batch_configs(job: FrontJob, idx) -> list[TestbedConfig]:
 # ----------------------------------------------------------------------- plan
 def check_plugins(specs) -> dict[str, str]:
     """name as given -> the law it runs (a file path made absolute); each class loaded and checked."""
-    out = {}
-    for spec in specs or ():
-        if not isinstance(spec, str) or ":" not in spec or is_builtin(spec):
-            raise errors.ConfigError(f"--controller = {spec!r} is not allowed; allowed: 'package.module:Class' or "
-                                     "'path/to/file.py:Class' (the built-in laws are always in the study)")
-        if spec in out:
-            raise errors.ConfigError(f"--controller = {spec!r} is given twice; allowed: distinct specs")
-        out[spec] = resolve_path(spec)
-        controller_class(out[spec])
-    return out
+    return plugin_laws(specs, "the built-in laws are always in the study")
 
 
 def front_effects(defn: Definition) -> dict[str, TestbedConfig]:

@@ -25,7 +25,7 @@ import time
 
 from udesmc import __version__, errors, metrics
 from udesmc.compare.linear import linear_check
-from udesmc.control.registry import BUILTIN, controller_class, resolve_path
+from udesmc.control.registry import BUILTIN, controller_class, plugin_laws
 from udesmc.parallel import map_or_serial
 from udesmc.reports import load_definition, locked_output, package_versions
 from udesmc.testbed import config as cfgmod
@@ -49,16 +49,7 @@ def scenario_config(d: dict, scenario: str, law: str, quick: bool, extra=()) -> 
 
 def _check_plugins(controllers) -> dict[str, str]:
     """name as given -> the law it runs (file paths made absolute); each class loaded and checked."""
-    laws = {}
-    for spec in controllers:
-        if not isinstance(spec, str) or ":" not in spec:
-            raise errors.ConfigError(f"--controller = {spec!r} is not allowed; allowed: 'package.module:Class' or "
-                                     "'path/to/file.py:Class' (the built-in controllers always run)")
-        if spec in laws:
-            raise errors.ConfigError(f"--controller = {spec!r} is given twice; allowed: distinct specs")
-        laws[spec] = resolve_path(spec)
-        controller_class(laws[spec])
-    return laws
+    return plugin_laws(controllers, "the built-in controllers always run")
 
 
 def _run_one(item):

@@ -121,3 +121,19 @@ def controller_class(spec: str, base_dir: str | Path | None = None) -> type:
         raise errors.ConfigError(f"controller.law = {spec!r}: class {cls_name} has no {' or '.join(missing)} "
                                  "method; allowed: a class with reset() and step(t, y) (udesmc.control.protocol)")
     return cls
+
+
+def plugin_laws(specs, builtins_note: str) -> dict[str, str]:
+    """``--controller`` plugin specs: name as given -> the law it runs (a file path made absolute),
+    each class loaded and checked. A built-in name, a spec without ':' or a repeated spec is a
+    ConfigError; ``builtins_note`` tells in its message where the built-in laws run instead."""
+    out = {}
+    for spec in specs or ():
+        if not isinstance(spec, str) or ":" not in spec or is_builtin(spec):
+            raise errors.ConfigError(f"--controller = {spec!r} is not allowed; allowed: 'package.module:Class' or "
+                                     f"'path/to/file.py:Class' ({builtins_note})")
+        if spec in out:
+            raise errors.ConfigError(f"--controller = {spec!r} is given twice; allowed: distinct specs")
+        out[spec] = resolve_path(spec)
+        controller_class(out[spec])
+    return out
