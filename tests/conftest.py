@@ -16,7 +16,6 @@ then the files that never run the rig's compiled loop (the Sec. 5 plant, predict
 docs), then the rest.
 """
 
-import os
 import subprocess
 import sys
 
@@ -53,7 +52,7 @@ def pytest_configure(config):
     if hasattr(config, "workerinput") or not jit.available():
         return
     _warming.append(subprocess.Popen([sys.executable, "-c", _WARM_UP], stdout=subprocess.DEVNULL,
-                                     stderr=subprocess.DEVNULL, env=dict(os.environ)))
+                                     stderr=subprocess.DEVNULL))
 
 
 def pytest_unconfigure(config):

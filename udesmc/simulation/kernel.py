@@ -101,8 +101,6 @@ class CompiledBody:
         """This body, ready for its run, or None for the numpy path: at a process's first compiled run
         the compile lock is taken now, and while another process compiles into the cache the run
         takes the numpy path (the same numbers) instead of waiting for it (:func:`udesmc.jit.claim_first_use`)."""
-        if self.warm:
-            return self
         self._claim = jit.claim_first_use()
         return self if self._claim is not None else None
 
