@@ -348,6 +348,12 @@ def _visual(body, kind: str, **kwargs):
 
 def _add_motor(spec: mujoco.MjSpec, p: RigParameters, o: ModelOptions) -> None:
     motor = spec.add_actuator(name="motor", target="theta", trntype=mujoco.mjtTrn.mjTRN_JOINT)
+    if o.uses_dcmotor and p.input_gain != 1.0:
+        raise ConfigError(
+            f"input_gain = {p.input_gain!r} is not allowed with the dcmotor actuator (inductance, LuGre friction "
+            "or cogging): its one motor constant sets torque and back-EMF together; allowed: input_gain = 1, or "
+            "the general actuator"
+        )
     if o.uses_dcmotor:
         c = dcmotor_constants(p)
         kwargs = {"motorconst": list(c["motorconst"]), "resistance": c["resistance"]}
@@ -365,11 +371,12 @@ def _add_motor(spec: mujoco.MjSpec, p: RigParameters, o: ModelOptions) -> None:
     else:
         # Paper's torque (Sec. 6): at the motor shaft force = eta K_t/R_m (V - K_m omega_motor),
         # omega_motor = K_g theta' (actuator velocity with gear K_g); times K_g at the load shaft.
+        # The input gain g (amplifier) scales the voltage only: gain g eta K_t/R_m, bias -eta K_t K_m/R_m.
         eta = p.motor_efficiency * p.gearbox_efficiency
         motor.gaintype = mujoco.mjtGain.mjGAIN_FIXED
         motor.biastype = mujoco.mjtBias.mjBIAS_AFFINE
         gain = eta * p.torque_constant / p.armature_resistance
-        motor.gainprm = [gain] + [0.0] * 9
+        motor.gainprm = [p.input_gain * gain] + [0.0] * 9
         motor.biasprm = [0.0, 0.0, -gain * p.back_emf_constant] + [0.0] * 7
         motor.dyntype = mujoco.mjtDyn.mjDYN_NONE
         motor.gear = [p.gear_ratio, 0, 0, 0, 0, 0]
@@ -425,7 +432,7 @@ def build_model(
 def motor_current(model: mujoco.MjModel, data: mujoco.MjData, params: RigParameters | None = None) -> float:
     """Return the physical armature current in A.
 
-    Quasi-static models: (V - K_g K_m theta')/R_m with V the (clamped) control.
+    Quasi-static models: (g V - K_g K_m theta')/R_m with V the (clamped) control and g ``input_gain``.
     With ``inductance`` the dcmotor current state divided by
     ``dcmotor_constants(p)["current_scale"]`` (see :func:`dcmotor_constants`).
     """
@@ -436,4 +443,5 @@ def motor_current(model: mujoco.MjModel, data: mujoco.MjData, params: RigParamet
     v = float(data.actuator("motor").ctrl[0])
     if model.actuator_ctrllimited[act.id]:
         v = float(np.clip(v, *model.actuator_ctrlrange[act.id]))
-    return (v - p.gear_ratio * p.back_emf_constant * float(data.joint("theta").qvel[0])) / p.armature_resistance
+    speed = float(data.joint("theta").qvel[0])
+    return (p.input_gain * v - p.gear_ratio * p.back_emf_constant * speed) / p.armature_resistance

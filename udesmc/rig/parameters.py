@@ -81,6 +81,13 @@ class RigParameters:
     anchor_offset : float
         r, m, lateral offset of the two hub anchors from the arm line
         (1.25 in).
+    input_gain : float
+        Dimensionless factor on the commanded voltage before the motor: the
+        amplifier's gain (Quanser's VoltPAQ: 1) times the error of the motor's
+        torque constant that its back-EMF constant does not share. It scales the
+        torque per volt of command (and of a matched disturbance, which enters
+        like the input, eq. 41), not the back-EMF damping. 1 in both sets; the
+        quantity ``udesmc identify`` fits as ``plant.parameters.input_gain``.
     """
 
     spring_stiffness: float = 1.248
@@ -103,6 +110,7 @@ class RigParameters:
     hub_anchor_distance: float = 1.00 * INCH
     arm_anchor_distance: float = 3.5 * INCH
     anchor_offset: float = 1.25 * INCH
+    input_gain: float = 1.0
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
@@ -167,15 +175,20 @@ class RigParameters:
     # ---------------------------------------------------- derived quantities
     @property
     def motor_torque_per_volt(self) -> float:
-        """Load-shaft torque per volt at rest, eta_m eta_g K_g K_t / R_m, in N m/V."""
+        """Load-shaft torque per volt of command at rest, g eta_m eta_g K_g K_t / R_m, in N m/V (g = ``input_gain``)."""
+        return self.input_gain * self._torque_per_motor_volt
+
+    @property
+    def _torque_per_motor_volt(self) -> float:
+        """Load-shaft torque per volt at the motor's terminals, eta_m eta_g K_g K_t / R_m, in N m/V."""
         return (
             self.motor_efficiency * self.gearbox_efficiency * self.gear_ratio * self.torque_constant
         ) / self.armature_resistance
 
     @property
     def back_emf_damping(self) -> float:
-        """Back-EMF damping at the load shaft, eta_m eta_g K_g^2 K_t K_m / R_m, in N m s/rad."""
-        return self.motor_torque_per_volt * self.gear_ratio * self.back_emf_constant
+        """Back-EMF damping at the load shaft, eta_m eta_g K_g^2 K_t K_m / R_m, in N m s/rad (no input gain)."""
+        return self._torque_per_motor_volt * self.gear_ratio * self.back_emf_constant
 
     @property
     def F1(self) -> float:  # noqa: N802 - the paper's symbol is the common name
