@@ -51,6 +51,31 @@ def analytic_options(plant) -> None:
             )
 
 
+def rig_parameters(values, names, parameter_set: str = "paper") -> None:
+    """Reject a ``plant.parameters`` table that is not RigParameters field names (``names``) to numbers, or whose
+    values make an invalid rig from ``parameter_set`` (the field's own check, e.g. a positive inertia, named as ``plant.parameters.NAME``).
+    """
+    if not isinstance(values, dict):
+        raise errors.ConfigError(
+            f"plant.parameters = {values!r} is not allowed; allowed: a table of parameter = value (SI units)"
+        )
+    for key, val in values.items():
+        errors.choice("plant.parameters key", key, names)
+        if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val):
+            raise errors.ConfigError(f"plant.parameters.{key} = {val!r} is not allowed; allowed: a finite number")
+    if values:
+        import dataclasses
+
+        from udesmc.rig.parameters import RigParameters
+
+        try:
+            base = RigParameters.quanser() if parameter_set == "quanser" else RigParameters.paper()
+            dataclasses.replace(base, **{k: float(v) for k, v in values.items()})
+        except errors.ConfigError as exc:
+            text = str(exc)
+            raise errors.ConfigError(text if text.startswith("plant.") else f"plant.parameters.{text}") from None
+
+
 def ude_gains(tau: float, k: float) -> None:
     """Reject a ``controller.tau``, ``controller.k`` pair whose UDE filter gains are not finite
     (:mod:`udesmc.control.smc`: 1/tau, k/tau, (2 tau k + 1)/tau^2, k/tau^2).

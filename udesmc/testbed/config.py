@@ -40,6 +40,10 @@ class PlantConfig:
 
     engine : "mujoco" (the MJCF model, default) or "analytic" (eq. 41, exact ZOH).
     parameter_set : "paper" (default, Sec. 6) or "quanser" (docs/rig-parameters.md).
+    parameters : absolute values of any RigParameters fields of the TRUE plant
+        (``[plant.parameters]``, e.g. ``link_inertia = 0.0038``): the true plant is
+        the parameter set with these values, then scaled by ``uncertainty``; the
+        nominal design model stays the parameter set (docs/assumptions.md).
     uncertainty : scale factors of the TRUE plant's parameters against the
         nominal design model. Default: the 40 % of Sec. 6 read as spring
         stiffness and link inertia +40 % (a payload; together they keep
@@ -64,6 +68,7 @@ class PlantConfig:
 
     engine: str = "mujoco"
     parameter_set: str = "paper"
+    parameters: dict = field(default_factory=dict)
     uncertainty: dict = field(default_factory=lambda: dict(SEC6_UNCERTAINTY))
     spring: str = "linear"
     voltage_limit: float = 10.0
@@ -98,6 +103,7 @@ class PlantConfig:
                 f"plant.uncertainty = {self.uncertainty!r} is not allowed; allowed: a table of parameter = scale factor"
             )
         names = [f.name for f in dataclasses.fields(RigParameters)]
+        checks.rig_parameters(self.parameters, names, self.parameter_set)
         for key, val in self.uncertainty.items():
             errors.choice("plant.uncertainty key", key, names)
             if isinstance(val, bool) or not isinstance(val, (int, float)):
@@ -269,7 +275,7 @@ class TestbedConfig:
 
 SECTIONS = {f.name: f.type for f in dataclasses.fields(TestbedConfig)}
 #: fields that are tables of free keys, settable as section.table.KEY
-TABLES = {("plant", "uncertainty"), ("controller", "options")}
+TABLES = {("plant", "parameters"), ("plant", "uncertainty"), ("controller", "options")}
 
 
 def _section_class(name: str):

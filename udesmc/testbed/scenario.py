@@ -60,6 +60,7 @@ PER_RUN = {
     ("controller", "rho"),
     ("controller", "alpha"),
     ("plant", "uncertainty"),
+    ("plant", "parameters"),
     ("controller", "gate_variable"),
     ("controller", "integrator_policy"),
     ("controller", "ude_order"),
@@ -71,8 +72,11 @@ def nominal_parameters(config: TestbedConfig) -> RigParameters:
 
 
 def true_parameters(config: TestbedConfig) -> RigParameters:
-    """The simulated plant's parameters: the nominal set scaled by ``plant.uncertainty``."""
-    return nominal_parameters(config).scaled(**config.plant.uncertainty)
+    """The simulated plant's parameters: the nominal set with ``plant.parameters``, scaled by ``plant.uncertainty``."""
+    base = nominal_parameters(config)
+    if config.plant.parameters:
+        base = dataclasses.replace(base, **{k: float(v) for k, v in config.plant.parameters.items()})
+    return base.scaled(**config.plant.uncertainty)
 
 
 def design(config: TestbedConfig) -> Design:
