@@ -52,8 +52,10 @@ def analytic_options(plant) -> None:
 
 
 def rig_parameters(values, names, parameter_set: str = "paper") -> None:
-    """Reject a ``plant.parameters`` table that is not RigParameters field names (``names``) to numbers, or whose
-    values make an invalid rig from ``parameter_set`` (the field's own check, e.g. a positive inertia, named as ``plant.parameters.NAME``).
+    """Reject a bad ``plant.parameters`` table.
+
+    Its keys must be RigParameters field names (``names``) and its values finite numbers that make a valid
+    rig from ``parameter_set`` (the field's own check, e.g. a positive inertia, named as ``plant.parameters.NAME``).
     """
     if not isinstance(values, dict):
         raise errors.ConfigError(
