@@ -44,13 +44,20 @@ LAYERS = {
     "udesmc.scale": 8,
     "udesmc.compare": 8,
     "udesmc.gym": 8,
+    "udesmc.identify": 8,
     "udesmc.cli": 9,
 }
 #: output modules: they turn plain arrays into files and depend on nothing but the errors
 OUTPUT_ONLY_IMPORTS = {"udesmc.reports": {"udesmc.errors"}, "udesmc.recording": {"udesmc.errors"}}
 #: third-party packages confined to a few modules
 CONFINED = {
-    "mujoco": ("udesmc.rig.builder", "udesmc.rig.validate", "udesmc.plants.rig", "udesmc.gym"),
+    "mujoco": (
+        "udesmc.rig.builder",
+        "udesmc.rig.validate",
+        "udesmc.plants.rig",
+        "udesmc.gym",
+        "udesmc.identify.replay",
+    ),
     "rerun": ("udesmc.recording",)
     + tuple(f"udesmc.recording.{m}" for m in ("runs", "scene", "blueprint", "stream", "reading")),
 }

@@ -136,6 +136,24 @@ def _compare(args) -> int:
     return 0
 
 
+def _identify(args) -> int:
+    for path in _call(
+        "udesmc.identify.runner:identify",
+        out=args.out,
+        data=args.data,
+        config_file=args.config,
+        fit=args.fit or (),
+        train=args.train,
+        validate=args.validate,
+        window=args.window,
+        units=args.units,
+        columns=args.columns,
+        demo=args.demo,
+    ):
+        print(path)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="udesmc", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -236,6 +254,23 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--out", default="results/compare", help="output folder (default: results/compare)")
     cmp_.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     cmp_.set_defaults(handler=_compare)
+
+    ide = sub.add_parser("identify", help="calibrate the rig model to a measured record (docs/identification.md)")
+    ide.add_argument(
+        "data", nargs="?", metavar="DATA.csv", help="the record: t, voltage, theta, alpha [, theta_dot, alpha_dot]"
+    )
+    ide.add_argument("--config", metavar="BASE.toml", help="base config (default: the paper set, no uncertainty)")
+    ide.add_argument(
+        "--fit", action="append", metavar="KEY[=LOW:HIGH]", help="a key to fit, as --set spells it (repeatable)"
+    )
+    ide.add_argument("--train", metavar="A:B", help="training span, s (default: the first half)")
+    ide.add_argument("--validate", metavar="C:D", help="validation span, s (default: the second half)")
+    ide.add_argument("--window", type=float, default=1.0, metavar="W", help="window length, s (default 1)")
+    ide.add_argument("--units", default="rad", help="angle unit of the record: rad (default) or deg")
+    ide.add_argument("--columns", metavar="t=Time,voltage=Vm,...", help="map the record's headers")
+    ide.add_argument("--demo", action="store_true", help="identify a synthetic lab record with known parameters")
+    ide.add_argument("--out", default="results/identify", help="output folder (default: results/identify)")
+    ide.set_defaults(handler=_identify)
     return parser
 
 
