@@ -495,6 +495,28 @@ def bench_solve_ivp(repeats):
     }
 
 
+def bench_identify() -> dict:
+    """``identify_seconds``: ``udesmc identify`` (default fit set) on a 5 s, 500 Hz record of the demo's rig."""
+    import contextlib
+    import io
+
+    from udesmc import cli
+    from udesmc.identify import demo
+
+    rec = demo.record(5.0)
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "record.csv"
+        rows = np.column_stack([rec.t, rec.voltage, rec.theta, rec.alpha])
+        np.savetxt(path, rows, delimiter=",", header="t,voltage,theta,alpha", comments="")
+        t0 = time.perf_counter()
+        with contextlib.redirect_stdout(io.StringIO()):
+            rc = cli.main(["identify", str(path), "--out", str(Path(folder) / "out")])
+        elapsed = time.perf_counter() - t0
+    if rc != 0:
+        raise RuntimeError(f"udesmc identify failed with exit code {rc}")
+    return {"identify_seconds": elapsed}
+
+
 def machine() -> dict:
     info = {
         "platform": platform.platform(),
@@ -539,6 +561,7 @@ def main(argv=None) -> int:
         res.update(bench_rerun(run, args.repeats))
         res.update(bench_montecarlo(args.montecarlo_n))
         res.update(bench_solve_ivp(args.repeats))
+        res.update(bench_identify())
         keys = (
             "raw_mujoco_steps_per_s",
             "single_run_steps_per_s",
@@ -552,6 +575,7 @@ def main(argv=None) -> int:
             "solve_ivp_speedup",
             "rerun_overhead_fraction",
             "rrd_bytes_default_run",
+            "identify_seconds",
         )
     res["machine"]["load_average_1min_end"] = os.getloadavg()[0]
     res["elapsed_s"] = time.perf_counter() - t0

@@ -60,7 +60,18 @@ def _reproduce(args) -> int:
 
 
 def _validate_model(args) -> int:
-    for path in _call("udesmc.reproduce.validation:validate_model", out=args.out):
+    if args.data is not None:
+        print(
+            _call(
+                "udesmc.reproduce.validation:data_baseline",
+                data=args.data,
+                config_file=args.config,
+                units=args.units,
+                columns=args.columns,
+            )
+        )
+        return 0
+    for path in _call("udesmc.reproduce.validation:validate_model", out=args.out, config_file=args.config):
         print(path)
     return 0
 
@@ -131,6 +142,7 @@ def _compare(args) -> int:
         quick=args.quick,
         out=args.out,
         workers=args.workers,
+        config_file=args.config,
     ):
         print(path)
     return 0
@@ -207,6 +219,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     val = sub.add_parser("validate-model", help="check the MuJoCo rig against the paper's linear model")
     val.add_argument("--out", default="results", help="output folder (default: results)")
+    val.add_argument(
+        "--config", metavar="FILE.toml", help="check the true plant of this config (A, B against eq. 41) instead"
+    )
+    val.add_argument(
+        "--data", metavar="DATA.csv", help="print the config's baseline NRMSE on a record (as udesmc identify)"
+    )
+    val.add_argument("--units", default="rad", help="with --data: angle unit of the record, rad or deg")
+    val.add_argument("--columns", metavar="t=Time,...", help="with --data: map the record's headers")
     val.set_defaults(handler=_validate_model)
 
     mc = sub.add_parser("montecarlo", help="controllers over plants sampled from the 40 %% uncertainty set")
@@ -253,6 +273,9 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--quick", action="store_true", help="shorter runs, for CI")
     cmp_.add_argument("--out", default="results/compare", help="output folder (default: results/compare)")
     cmp_.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    cmp_.add_argument(
+        "--config", metavar="BASE.toml", help="base config the scenarios' settings apply to (e.g. a calibrated.toml)"
+    )
     cmp_.set_defaults(handler=_compare)
 
     ide = sub.add_parser("identify", help="calibrate the rig model to a measured record (docs/identification.md)")

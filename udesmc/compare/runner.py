@@ -47,10 +47,10 @@ TRACE_POINTS = 2000
 ZOOM_S = (2.0, 2.25)
 
 
-def scenario_config(d: dict, scenario: str, law: str, quick: bool, extra=()) -> cfgmod.TestbedConfig:
-    """The testbed config of ``law`` on ``scenario`` of definition ``d`` (quick overrides first)."""
+def scenario_config(d: dict, scenario: str, law: str, quick: bool, extra=(), base=None) -> cfgmod.TestbedConfig:
+    """The testbed config of ``law`` on ``scenario`` of definition ``d`` over ``base`` (quick overrides first)."""
     sets = [*(d["quick"]["set"] if quick else []), *d["scenarios"][scenario]["set"], *extra]
-    config = cfgmod.apply_overrides(cfgmod.TestbedConfig(), sets)
+    config = cfgmod.apply_overrides(base or cfgmod.TestbedConfig(), sets)
     return dataclasses.replace(config, controller=dataclasses.replace(config.controller, law=law))
 
 
@@ -105,8 +105,13 @@ def _run_one(item):
     return key, entry, trace
 
 
-def run_compare(controllers=(), quick: bool = False, workers: int = 2, definition: dict | None = None) -> dict:
-    """The results dict of the comparison (``traces`` holds the step responses for the figure)."""
+def run_compare(
+    controllers=(), quick: bool = False, workers: int = 2, definition: dict | None = None, base=None
+) -> dict:
+    """The results dict of the comparison (``traces`` holds the step responses for the figure).
+
+    ``base``: the config every scenario's settings apply to (``--config``; default the Sec. 6 defaults).
+    """
     t_start = time.perf_counter()
     d = definition or load_definition("compare")
     rule = metrics.StatusRule(**d["status"])
@@ -125,18 +130,24 @@ def run_compare(controllers=(), quick: bool = False, workers: int = 2, definitio
     for scenario in d["scenarios"]:  # the paper scenario (10 kHz) first: the slowest runs start first
         for name, law in laws.items():
             items.append(
-                (("controllers", name, scenario), scenario_config(d, scenario, law, quick), rule, follows[name])
+                (
+                    ("controllers", name, scenario),
+                    scenario_config(d, scenario, law, quick, base=base),
+                    rule,
+                    follows[name],
+                )
             )
     sa = d["sampling_alone"]
     for name in sa["laws"]:
         cfg = cfgmod.apply_overrides(
-            cfgmod.TestbedConfig(), [*(d["quick"]["set"] if quick else []), *sa["set"], f"controller.law={name}"]
+            base or cfgmod.TestbedConfig(),
+            [*(d["quick"]["set"] if quick else []), *sa["set"], f"controller.law={name}"],
         )
         items.append((("sampling_alone", name), cfg, rule, follows.get(name, True)))
     fp = d["filter_probe"]
     for variant, sets in fp["variants"].items():
         items.append(
-            (("filter_probe", variant), scenario_config(d, fp["scenario"], fp["law"], quick, sets), rule, True)
+            (("filter_probe", variant), scenario_config(d, fp["scenario"], fp["law"], quick, sets, base), rule, True)
         )
     done = map_or_serial(_run_one, items, workers)
 
@@ -170,7 +181,8 @@ def run_compare(controllers=(), quick: bool = False, workers: int = 2, definitio
         else:
             out["filter_probe"]["variants"][key[1]] = {"set": fp["variants"][key[1]], **entry}
     lc = d["linear_check"]
-    base = scenario_config(d, "paper", "lqr", quick)
+    out["base_config"] = "the Sec. 6 defaults" if base is None else base.to_dict()
+    base = scenario_config(d, "paper", "lqr", quick, base=base)
     out["linear_check"] = linear_check(
         nominal_parameters(base), true_parameters(base), lc["rates_hz"], lc["cutoffs_hz"], lc["damping"]
     )
@@ -183,9 +195,10 @@ def run_compare(controllers=(), quick: bool = False, workers: int = 2, definitio
 
 
 @locked_output
-def compare(controllers=(), quick: bool = False, out="results/compare", workers: int = 2) -> list:
-    """Entry point of ``udesmc compare``; returns the paths written."""
+def compare(controllers=(), quick: bool = False, out="results/compare", workers: int = 2, config_file=None) -> list:
+    """Entry point of ``udesmc compare``; returns the paths written (``config_file``: the base config, ``--config``)."""
     from udesmc.compare.report import write_report
 
     errors.integer("--workers", workers, 1, 4 * (os.cpu_count() or 1))  # as udesmc sweep: 4 x the CPU count
-    return write_report(run_compare(controllers, quick, workers), out)
+    base = cfgmod.load_toml(config_file) if config_file is not None else None
+    return write_report(run_compare(controllers, quick, workers, base=base), out)

@@ -103,7 +103,7 @@ def check_record(
         bad = np.flatnonzero(~np.isfinite(a))
         if bad.size:
             raise ConfigError(
-                f"{where}: column {name!r} row {int(bad[0]) + 1} = {a[bad[0]]!r} is not allowed; allowed: finite numbers"
+                f"{where}: column {name!r} row {int(bad[0]) + 1} = {float(a[bad[0]])!r} is not allowed; allowed: finite numbers"
             )
         out[name] = a
     n = out["t"].size

@@ -5,8 +5,9 @@
   ``plant.parameters.input_gain`` is the input gain (amplifier and torque constant together);
 * ``plant.coulomb_friction`` (N m at the load shaft; the base plant's ``friction`` becomes
   ``"coulomb"`` when it is ``"none"``) and ``plant.actuator_delay`` (s);
-* ``record.theta_offset`` and ``record.alpha_offset`` (rad): the zero of each encoder in the
-  record (measured = true + offset). They belong to the record, not to the rig, so they do
+* ``record.theta_offset`` and ``record.alpha_offset`` (rad), ``record.theta_drift`` and
+  ``record.alpha_drift`` (rad/s): the zero of each angle in the record and its slow drift
+  (measured = true + offset + drift t). They belong to the record, not to the rig, so they do
   not go into ``calibrated.toml``.
 
 A key is given as ``KEY`` (default bounds, :func:`default_bounds`) or ``KEY=LOW:HIGH``.
@@ -33,7 +34,7 @@ DEFAULT_FIT = (
     "plant.parameters.input_gain",
     "plant.actuator_delay",
 )
-RECORD_KEYS = ("record.theta_offset", "record.alpha_offset")
+RECORD_KEYS = ("record.theta_offset", "record.alpha_offset", "record.theta_drift", "record.alpha_drift")
 PLANT_KEYS = ("plant.coulomb_friction", "plant.actuator_delay")
 #: default bounds of the keys that are not scaled from their initial value
 FIXED_BOUNDS = {
@@ -42,6 +43,8 @@ FIXED_BOUNDS = {
     "plant.parameters.input_gain": (0.5, 1.5),
     "record.theta_offset": (-0.2, 0.2),
     "record.alpha_offset": (-0.2, 0.2),
+    "record.theta_drift": (-0.05, 0.05),
+    "record.alpha_drift": (-0.05, 0.05),
 }
 #: other RigParameters fields: [initial / BOUND_FACTOR, initial * BOUND_FACTOR]
 BOUND_FACTOR = 10.0
@@ -79,6 +82,8 @@ def initial_value(config: cfgmod.TestbedConfig, key: str) -> float:
     """The value of ``key`` in the base config (a record offset: 0)."""
     if key in RECORD_KEYS:
         return 0.0
+    if key == "plant.coulomb_friction" and config.plant.friction == "none":
+        return 0.0  # no friction in the base rig: the fit starts (and the baseline stays) there
     if key.startswith("plant.parameters."):
         name = key.split(".", 2)[2]
         if name in config.plant.parameters:
@@ -174,6 +179,12 @@ def offsets(keys: list[FitKey], values) -> tuple[float, float]:
     """(theta offset, alpha offset) in rad from the fitted values (0 where not fitted)."""
     found = {k.key: float(v) for k, v in zip(keys, values)}
     return found.get("record.theta_offset", 0.0), found.get("record.alpha_offset", 0.0)
+
+
+def drifts(keys: list[FitKey], values) -> tuple[float, float]:
+    """(theta drift, alpha drift) in rad/s from the fitted values (0 where not fitted)."""
+    found = {k.key: float(v) for k, v in zip(keys, values)}
+    return found.get("record.theta_drift", 0.0), found.get("record.alpha_drift", 0.0)
 
 
 def plant_parameters(config: cfgmod.TestbedConfig) -> RigParameters:

@@ -18,10 +18,11 @@ Two things the toolbox's defaults would get wrong for this rig, done through its
   linear interpolation (``interp="linear"``: a fractional delay is continuous in the fit);
   every window's initial state holds the measured voltage of the steps before it in that
   buffer (``mj_initCtrlHistory``);
-* **the offsets** (``record.theta_offset``, ``record.alpha_offset``): measured = true +
-  offset, so a window starts from the measured positions minus the offsets (a ``custom_rollout``)
-  and the simulated positions plus the offsets are compared with the measured ones (the
-  ``modify_residual`` hook; the toolbox's bias modifier would add it to the output only).
+* **the record's offsets and drifts** (``record.theta_offset``, ``record.theta_drift``, ...):
+  measured = true + offset + drift t, so a window starts from the measured positions minus
+  that error (a ``custom_rollout``) and the simulated positions plus it are compared with the
+  measured ones (the ``modify_residual`` hook; the toolbox's bias modifier would add it to the
+  output only, and the window's start would keep the error).
 
 The residual of a window is (measured - simulated) / std per channel (theta, alpha), the
 std of the measured channel over the training span: each channel counts by its normalised
@@ -183,21 +184,24 @@ class MujocoReplay:
         return {"theta_qpos": (kind, np.array([0])), "alpha_qpos": (kind, np.array([1]))}
 
     # ------------------------------------------------------------ the hooks
-    def _offsets(self, params) -> np.ndarray:
-        return np.array(keymod.offsets(self.fit, params.as_vector() * self.scales))
+    def _error(self, params, times) -> np.ndarray:
+        """(len(times), 2) measurement error of the record at ``times``: offset + drift t."""
+        values = params.as_vector() * self.scales
+        return np.asarray(keymod.offsets(self.fit, values)) + np.outer(times, keymod.drifts(self.fit, values))
 
     def _rollout(self, models, datas, control_signal, initial_states, param_dicts, **kwargs):
-        """The toolbox's custom rollout: each window starts from the measured positions minus the offsets."""
+        """The toolbox's custom rollout: each window starts from the measured positions minus the record's error."""
         starts = np.array(initial_states, dtype=float)
         n = self.windows.count
+        t0 = self.record.t[self.windows.starts]
         for j, params in enumerate(param_dicts):
-            starts[j * n : (j + 1) * n, self._qadr] -= self._offsets(params)
+            starts[j * n : (j + 1) * n, self._qadr] -= self._error(params, t0)
         return self.toolbox.sysid_rollout(models, datas, control_signal, starts, **kwargs)
 
     def _residual(self, params, predicted, measured, model, return_pred_all, state=None, **kwargs):
         """The toolbox's modify_residual: (measured - (simulated + offsets)) * weights at the record's samples."""
         tb = self.toolbox
-        simulated = state[self._rows][:, self._qadr] + self._offsets(params)
+        simulated = state[self._rows][:, self._qadr] + self._error(params, measured.times)
         if not np.all(np.isfinite(simulated)):
             bad = int(np.flatnonzero(~np.all(np.isfinite(simulated), axis=1))[0])
             raise FloatingPointError(f"the replay became non-finite at t = {measured.times[bad]:.6g} s")

@@ -50,9 +50,10 @@ def nrmse(measured: np.ndarray, predicted: np.ndarray) -> dict:
 def replay_for(config, fit, record, smoothed, windows, weights, threads: int = 2):
     """The replay of ``windows`` on the base config's engine."""
     if config.plant.engine == "analytic":
-        from udesmc.identify.analytic_replay import AnalyticReplay
-
-        return AnalyticReplay(config, fit, record, smoothed, windows, weights)
+        raise ConfigError(
+            "plant.engine = 'analytic' is not allowed for udesmc identify (the replay runs the MuJoCo rig); "
+            "allowed: plant.engine = 'mujoco'"
+        )
     from udesmc.identify.replay import MujocoReplay
 
     return MujocoReplay(config, fit, record, smoothed, windows, weights, threads)

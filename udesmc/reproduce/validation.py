@@ -77,10 +77,70 @@ def _spring_plot(result: ValidationResult):
     return fig
 
 
+def _config_report(config_file) -> tuple[dict, str]:
+    """The linearisation check of a config's true plant (``--config``): the JSON document and its Markdown."""
+    from udesmc.rig.validate import linear_check
+    from udesmc.testbed import config as cfgmod
+    from udesmc.testbed.scenario import model_options, true_parameters
+
+    config = cfgmod.load_toml(config_file)
+    result = linear_check(true_parameters(config), model_options(config))
+    result["config"] = str(config_file)
+    mark = "pass" if result["passed"] else "FAIL"
+    text = "\n".join(
+        [
+            "# Rig model validation of a config's true plant",
+            "",
+            f"Config: `{config_file}` (the true plant: its parameter set, `[plant.parameters]` and uncertainty "
+            "factors). Command: `udesmc validate-model --config FILE`.",
+            "",
+            "| check | measured | target | result |",
+            "|---|---|---|---|",
+            f"| A, B of the MuJoCo rig (mjd_transitionFD, Euler, exact inverse) vs eq. (41) of the same parameters | "
+            f"{result['max_relative_error']:.3g} | <= {TARGETS['max_relative_error']:g} | {mark} |",
+            f"| A, B of its {result['integrator']} step (matrix logarithm) vs eq. (41) | "
+            f"{result['max_relative_error_logm']:.3g} | <= {TARGETS['max_relative_error']:g} | {mark} |",
+            "",
+        ]
+    )
+    return result, text
+
+
+def data_baseline(data, config_file=None, units: str = "rad", columns=None) -> str:
+    """The baseline NRMSE of the config's rig on a record (``udesmc validate-model --data``): the lines to print."""
+    from udesmc.identify import data as datamod
+    from udesmc.identify import runner
+
+    record = datamod.read_csv(data, units=units, columns=columns)
+    base = runner.load_base(config_file)
+    problem = runner.setup(record, base, (), None, None, runner.WINDOW_S)
+    scores = runner.baseline(problem)
+    lines = [
+        f"udesmc validate-model: {record.source} against the rig of "
+        f"{config_file or 'the catalogue rig (paper set, no uncertainty)'}, windows of {problem.window_s:g} s"
+    ]
+    for span, windows in (("train", problem.train), ("validate", problem.validate)):
+        n = scores[span]["nrmse"]
+        lines.append(
+            f"  baseline.{span}.nrmse  theta {n['theta']:.4g}  alpha {n['alpha']:.4g}  "
+            f"({span} span {windows.span[0]:g}:{windows.span[1]:g} s, {windows.count} windows)"
+        )
+    return "\n".join(lines)
+
+
 @locked_output
-def validate_model(out: str | os.PathLike = "results") -> list[Path]:
-    """Run the validation and write the JSON, Markdown and PNG files into ``out``; return their paths."""
+def validate_model(out: str | os.PathLike = "results", config_file=None) -> list[Path]:
+    """Run the validation and write the JSON, Markdown and PNG files into ``out``; return their paths.
+
+    With ``config_file``: the linearisation check of that config's true plant instead
+    (``model_validation_config.json`` and ``.md``).
+    """
     writer = ReportWriter(out)
+    if config_file is not None:
+        result, text = _config_report(config_file)
+        writer.json("model_validation_config.json", result)
+        writer.text("model_validation_config.md", text)
+        return writer.commit()
     start = time.perf_counter()
     result = run_validation()
     elapsed = time.perf_counter() - start

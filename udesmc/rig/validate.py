@@ -383,3 +383,42 @@ def _passed(report: dict) -> dict:
         "step_response_max_error": report["step_response_max_error"] <= TARGETS["step_response_max_error"],
         "spring_stiffness": report["spring_stiffness"]["relative_error"] <= TARGETS["spring_stiffness_relative_error"],
     }
+
+
+def linear_check(params: RigParameters, options) -> dict:
+    """A, B of the MuJoCo rig built from ``params`` against eq. (41) of the same parameters.
+
+    The rig is built with ``options`` but its linear physics only (linear spring, no friction, no
+    delay, no inductance, no current limit: the effects eq. (41) does not have), and linearised both
+    ways of :func:`linearize`. For ``udesmc validate-model --config``: a non-default parameter set
+    (``[plant.parameters]``, uncertainty factors) reaches both engines alike.
+    """
+    import dataclasses
+
+    linear = dataclasses.replace(
+        options,
+        spring="linear",
+        inductance=False,
+        friction=None,
+        cogging=None,
+        current_limit=None,
+        actuator_delay=0.0,
+        actuator="auto",
+    )
+    model = build_model(params, linear)
+    A_an, B_an = analytic.theta_alpha_model(params)
+    A_mj, B_mj = linearize(model)
+    A_rk, B_rk = linearize(model, "logm")
+    err, err_logm = max_relative_error(A_mj, B_mj, A_an, B_an), max_relative_error(A_rk, B_rk, A_an, B_an)
+    return {
+        "parameters": dataclasses.asdict(params),
+        "A_mujoco": A_mj.tolist(),
+        "B_mujoco": B_mj.tolist(),
+        "A_analytic": A_an.tolist(),
+        "B_analytic": B_an.tolist(),
+        "max_relative_error": err,
+        "max_relative_error_logm": err_logm,
+        "integrator": linear.integrator,
+        "timestep": linear.timestep,
+        "passed": max(err, err_logm) <= TARGETS["max_relative_error"],
+    }
