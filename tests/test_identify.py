@@ -123,7 +123,7 @@ def test_the_default_fit_set_reports_the_torque_scale_as_not_determined(truth_se
     r = rep.residuals(x0)
     jac, _ = minimize.jacobian_fd(rep.residuals, x0[:, None], r[:, None], 1e-6, 0, None)
     _, s, vt = np.linalg.svd(jac, full_matrices=False)
-    direction = dict(zip([k.name for k in problem.fit], vt[-1] / np.sign(vt[-1][2])))
+    direction = dict(zip([k.name for k in problem.fit], vt[-1] / np.sign(vt[-1][2]), strict=False))
     assert s[-1] < 1e-4 * s[0]  # a direction the data do not see: all torques and inertias scaled together
     for name in ("spring_stiffness", "servo_inertia", "link_inertia", "input_gain", "coulomb_friction"):
         assert direction[name] > 0.05, direction

@@ -18,7 +18,7 @@ def _rows(n=400, h=0.002):
 
 
 def _write(path, header, columns):
-    lines = [",".join(header)] + [",".join(repr(float(v)) for v in row) for row in zip(*columns)]
+    lines = [",".join(header)] + [",".join(repr(float(v)) for v in row) for row in zip(*columns, strict=False)]
     path.write_text("\n".join(lines) + "\n")
     return path
 

@@ -177,7 +177,7 @@ def read_csv(path, units: str = "rad", columns: str | dict | None = None) -> Rec
 
 
 def parse_span(name: str, text: str | None, record: Record, default: tuple[float, float]) -> tuple[float, float]:
-    """The span ``"A:B"`` (s, in the record's time) of ``--train``/``--validate``, checked against the record."""
+    """Return the span ``"A:B"`` (s, in the record's time) of ``--train``/``--validate``, checked against the record."""
     if text is None:
         return default
     a, sep, b = str(text).partition(":")

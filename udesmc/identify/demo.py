@@ -61,12 +61,12 @@ SECONDS = 10.0
 
 
 def base_config(seconds: float = SECONDS) -> cfgmod.TestbedConfig:
-    """The nominal config of the demo session (what the identification starts from)."""
+    """Return the nominal config of the demo session (what the identification starts from)."""
     return cfgmod.apply_overrides(cfgmod.TestbedConfig(), [*SESSION, f"run.t_final={seconds!r}"])
 
 
 def true_config(seconds: float = SECONDS) -> cfgmod.TestbedConfig:
-    """The demo's "true" rig: the session with :data:`TRUTH`."""
+    """Return the demo's "true" rig: the session with :data:`TRUTH`."""
     sets = [f"{key}={value!r}" for key, value in TRUTH.items()] + ["plant.friction=coulomb"]
     return cfgmod.apply_overrides(base_config(seconds), sets)
 

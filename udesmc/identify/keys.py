@@ -79,7 +79,7 @@ def allowed_keys() -> list[str]:
 
 
 def initial_value(config: cfgmod.TestbedConfig, key: str) -> float:
-    """The value of ``key`` in the base config (a record offset: 0)."""
+    """Return the value of ``key`` in the base config (a record offset: 0)."""
     if key in RECORD_KEYS:
         return 0.0
     if key == "plant.coulomb_friction" and config.plant.friction == "none":
@@ -105,7 +105,7 @@ def default_bounds(key: str, initial: float) -> tuple[float, float]:
 
 
 def parse_fit(specs, config: cfgmod.TestbedConfig) -> list[FitKey]:
-    """The fit keys of ``--fit`` specs (default :data:`DEFAULT_FIT`), checked: known, unique, bounds around the initial value."""
+    """Return the fit keys of ``--fit`` specs (default :data:`DEFAULT_FIT`), checked: known, unique, bounds around the initial value."""
     specs = list(specs) if specs else list(DEFAULT_FIT)
     keys = allowed_keys()
     out: list[FitKey] = []
@@ -151,7 +151,7 @@ def parse_fit(specs, config: cfgmod.TestbedConfig) -> list[FitKey]:
 
 
 def fit_config(config: cfgmod.TestbedConfig, keys: list[FitKey]) -> cfgmod.TestbedConfig:
-    """The base config ready for a fit of ``keys``: Coulomb friction switched on where it is fitted."""
+    """Return the base config ready for a fit of ``keys``: Coulomb friction switched on where it is fitted."""
     if any(k.key == "plant.coulomb_friction" for k in keys):
         if config.plant.friction == "lugre":
             raise ConfigError(
@@ -167,7 +167,7 @@ def with_values(config: cfgmod.TestbedConfig, keys: list[FitKey], values) -> cfg
     """``config`` with the plant keys set to ``values`` (the record offsets are not part of a config)."""
     params = dict(config.plant.parameters)
     plant = {}
-    for k, v in zip(keys, values):
+    for k, v in zip(keys, values, strict=False):
         if k.key.startswith("plant.parameters."):
             params[k.key.split(".", 2)[2]] = float(v)
         elif k.key in PLANT_KEYS:
@@ -177,16 +177,16 @@ def with_values(config: cfgmod.TestbedConfig, keys: list[FitKey], values) -> cfg
 
 def offsets(keys: list[FitKey], values) -> tuple[float, float]:
     """(theta offset, alpha offset) in rad from the fitted values (0 where not fitted)."""
-    found = {k.key: float(v) for k, v in zip(keys, values)}
+    found = {k.key: float(v) for k, v in zip(keys, values, strict=False)}
     return found.get("record.theta_offset", 0.0), found.get("record.alpha_offset", 0.0)
 
 
 def drifts(keys: list[FitKey], values) -> tuple[float, float]:
     """(theta drift, alpha drift) in rad/s from the fitted values (0 where not fitted)."""
-    found = {k.key: float(v) for k, v in zip(keys, values)}
+    found = {k.key: float(v) for k, v in zip(keys, values, strict=False)}
     return found.get("record.theta_drift", 0.0), found.get("record.alpha_drift", 0.0)
 
 
 def plant_parameters(config: cfgmod.TestbedConfig) -> RigParameters:
-    """The true plant of ``config`` (:func:`udesmc.testbed.scenario.true_parameters`)."""
+    """Return the true plant of ``config`` (:func:`udesmc.testbed.scenario.true_parameters`)."""
     return true_parameters(config)

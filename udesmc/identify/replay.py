@@ -54,7 +54,7 @@ LINEAR_INTERPOLATION = 1
 
 
 def sysid():
-    """The ``mujoco.sysid`` toolbox, or a ConfigError naming the extra that installs it."""
+    """Return the ``mujoco.sysid`` toolbox, or a ConfigError naming the extra that installs it."""
     import mujoco.sysid as toolbox
 
     if hasattr(toolbox, "model_residual"):
@@ -104,7 +104,7 @@ class MujocoReplay:
         self.threads = max(1, int(threads))
         x0 = np.array([k.initial for k in self.fit]) / self.scales
         self.params = self.toolbox.ParameterDict()
-        for k, x in zip(self.fit, x0):
+        for k, x in zip(self.fit, x0, strict=False):
             low = k.low
             if k.key == "plant.actuator_delay":  # MuJoCo reads any delay in (0, dt] as one step: start the fit there
                 low = max(low, self.timestep)
@@ -119,11 +119,11 @@ class MujocoReplay:
 
     # ------------------------------------------------------------------ models
     def candidate(self, x) -> cfgmod.TestbedConfig:
-        """The config of the decision vector ``x`` (scaled values)."""
+        """Return the config of the decision vector ``x`` (scaled values)."""
         return keymod.with_values(self.config, self.fit, np.asarray(x, dtype=float) * self.scales)
 
     def model(self, x) -> mujoco.MjModel:
-        """The rig of the decision vector ``x``, built by the builder, with the replay's step and delay buffer."""
+        """Return the rig of the decision vector ``x``, built by the builder, with the replay's step and delay buffer."""
         config = self.candidate(x)
         options = dataclasses.replace(model_options(config), timestep=self.timestep)
         spec = build_spec(keymod.plant_parameters(config), options)
@@ -137,7 +137,7 @@ class MujocoReplay:
         return model
 
     def _build(self, params, spec=None) -> mujoco.MjModel:
-        """The toolbox's BuildModelFn: the rig of the ParameterDict's current values."""
+        """Return the toolbox's BuildModelFn: the rig of the ParameterDict's current values."""
         return self.model(params.as_vector())
 
     # ---------------------------------------------------------- measured data
@@ -190,7 +190,7 @@ class MujocoReplay:
         return np.asarray(keymod.offsets(self.fit, values)) + np.outer(times, keymod.drifts(self.fit, values))
 
     def _rollout(self, models, datas, control_signal, initial_states, param_dicts, **kwargs):
-        """The toolbox's custom rollout: each window starts from the measured positions minus the record's error."""
+        """Return the toolbox's custom rollout: each window starts from the measured positions minus the record's error."""
         starts = np.array(initial_states, dtype=float)
         n = self.windows.count
         t0 = self.record.t[self.windows.starts]
@@ -199,7 +199,7 @@ class MujocoReplay:
         return self.toolbox.sysid_rollout(models, datas, control_signal, starts, **kwargs)
 
     def _residual(self, params, predicted, measured, model, return_pred_all, state=None, **kwargs):
-        """The toolbox's modify_residual: (measured - (simulated + offsets)) * weights at the record's samples."""
+        """Return the toolbox's modify_residual: (measured - (simulated + offsets)) * weights at the record's samples."""
         tb = self.toolbox
         simulated = state[self._rows][:, self._qadr] + self._error(params, measured.times)
         if not np.all(np.isfinite(simulated)):
@@ -224,7 +224,7 @@ class MujocoReplay:
         return res
 
     def residual_fn(self, x, params):
-        """The residual function :func:`mujoco.sysid.optimize` calls: ([residuals], predictions, measured)."""
+        """Return the residual function :func:`mujoco.sysid.optimize` calls: ([residuals], predictions, measured)."""
         return [self.residuals(x)], None, None
 
     def predict(self, x) -> np.ndarray:

@@ -21,7 +21,7 @@ def _name(key: str) -> str:
 
 
 def document(result, *, base_name: str, units: str, columns, truth: dict | None) -> dict:
-    """The content of ``identify.json``."""
+    """Return the content of ``identify.json``."""
     p, iv = result.problem, result.intervals
     names = [_name(k.key) for k in p.fit]
     parameters = {}
@@ -82,7 +82,7 @@ def document(result, *, base_name: str, units: str, columns, truth: dict | None)
             "not_determined": [n for n, e in parameters.items() if not e["identifiable"]],
             "strongly_correlated": strong,
             "condition_number_scaled_jtj": iv["condition_number"],
-            "weakest_direction": {n: float(v) for n, v in zip(names, weakest)},
+            "weakest_direction": {n: float(v) for n, v in zip(names, weakest, strict=False)},
             "rule": f"identifiable: finite 95 % interval with half-width <= {fitmod.IDENTIFIABLE_HALF_WIDTH:g} of the "
             "parameter's scale (|initial|, or the half-range of its bounds at 0)",
         },
@@ -128,7 +128,7 @@ def _fmt(v) -> str:
 
 
 def markdown(doc: dict, files: list[str]) -> str:
-    """The content of ``identify.md``."""
+    """Return the content of ``identify.md``."""
     b, c = doc["baseline"], doc["calibrated"]
     lines = [
         "# Identification of the rig model",
@@ -222,7 +222,7 @@ def span_figure(result, span: str):
 
 
 def recordings(result, doc: dict) -> list:
-    """The runs of ``identify.rrd``: the measured record, and the baseline and calibrated replays per window."""
+    """Return the runs of ``identify.rrd``: the measured record, and the baseline and calibrated replays per window."""
     from udesmc import recording
 
     p = result.problem
@@ -273,7 +273,7 @@ def write(out, result, *, base_name, units, columns, truth, started, config_file
     recording.write_recording(
         writer.staged_path("identify.rrd"), recordings(result, doc), application_id="udesmc-identify"
     )
-    fitted = ", ".join(f"{k.key} = {v:.6g}" for k, v in zip(result.problem.fit, result.values))
+    fitted = ", ".join(f"{k.key} = {v:.6g}" for k, v in zip(result.problem.fit, result.values, strict=False))
     header = (
         f"made by udesmc identify from {doc['record']['source']} on the base config {base_name}\n"
         f"fitted: {fitted}\n"

@@ -30,12 +30,12 @@ CHANNELS = ("theta", "alpha")
 
 
 def default_base() -> cfgmod.TestbedConfig:
-    """The base config without ``--config``: the catalogue rig (paper set) with no uncertainty factors."""
+    """Return the base config without ``--config``: the catalogue rig (paper set) with no uncertainty factors."""
     return cfgmod.apply_overrides(cfgmod.TestbedConfig(), ["plant.uncertainty={}"])
 
 
 def load_base(config_file) -> cfgmod.TestbedConfig:
-    """The base config of ``--config`` (or :func:`default_base`)."""
+    """Return the base config of ``--config`` (or :func:`default_base`)."""
     return cfgmod.load_toml(config_file) if config_file is not None else default_base()
 
 
@@ -48,7 +48,7 @@ def nrmse(measured: np.ndarray, predicted: np.ndarray) -> dict:
 
 
 def replay_for(config, fit, record, smoothed, windows, weights, threads: int = 2):
-    """The replay of ``windows`` on the base config's engine."""
+    """Return the replay of ``windows`` on the base config's engine."""
     if config.plant.engine == "analytic":
         raise ConfigError(
             "plant.engine = 'analytic' is not allowed for udesmc identify (the replay runs the MuJoCo rig); "
@@ -62,7 +62,7 @@ def replay_for(config, fit, record, smoothed, windows, weights, threads: int = 2
 def _weights(record: datamod.Record, windows: winmod.Windows) -> np.ndarray:
     rows = windows.samples().ravel()
     std = np.array([record.theta[rows].std(), record.alpha[rows].std()])
-    for name, s in zip(CHANNELS, std):
+    for name, s in zip(CHANNELS, std, strict=False):
         if not s > 0:
             raise ConfigError(
                 f"--train {windows.span[0]:g}:{windows.span[1]:g}: the measured {name} does not move in the span; "
@@ -158,7 +158,7 @@ def run(problem: Problem, threads: int = 2) -> Identification:
 
 
 def _truth(problem: Problem) -> dict:
-    """The demo's true value of every fitted key (the base value where the truth keeps it)."""
+    """Return the demo's true value of every fitted key (the base value where the truth keeps it)."""
     from udesmc.identify import demo as demomod
 
     true = demomod.true_config(problem.record.duration)

@@ -27,7 +27,7 @@ def _value(value) -> str:
 
 
 def dumps(config: cfgmod.TestbedConfig, header: str = "") -> str:
-    """The whole config as TOML: one table per section, free tables (``[plant.parameters]``) as sub-tables."""
+    """Return the whole config as TOML: one table per section, free tables (``[plant.parameters]``) as sub-tables."""
     data = config.to_dict()
     lines = [f"# {line}" if line else "#" for line in header.splitlines()]
     for section, values in data.items():

@@ -96,7 +96,7 @@ def quietness(record: Record, smoothed: Smoothed) -> np.ndarray:
 
 
 def cut(record: Record, span: tuple[float, float], window_s: float, name: str, score=None) -> Windows:
-    """The windows of ``span`` (``name``: how the span is called in messages).
+    """Return the windows of ``span`` (``name``: how the span is called in messages).
 
     Windows follow each other without overlap; each starts at the sample of least ``score``
     (:func:`quietness`) within the first quarter of the window after the end of the one before
