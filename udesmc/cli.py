@@ -63,7 +63,7 @@ def _validate_model(args) -> int:
     if args.data is not None:
         print(
             _call(
-                "udesmc.reproduce.validation:data_baseline",
+                "udesmc.identify.runner:data_baseline",
                 data=args.data,
                 config_file=args.config,
                 units=args.units,

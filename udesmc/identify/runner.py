@@ -215,3 +215,22 @@ def identify(
             started=t0,
             config_file=config_file,
         )
+
+
+def data_baseline(data, config_file=None, units: str = "rad", columns=None) -> str:
+    """The baseline NRMSE of the config's rig on a record (``udesmc validate-model --data``): the lines to print."""
+    record = datamod.read_csv(data, units=units, columns=columns)
+    base = load_base(config_file)
+    problem = setup(record, base, (), None, None, WINDOW_S)
+    scores = baseline(problem)
+    lines = [
+        f"udesmc validate-model: {record.source} against the rig of "
+        f"{config_file or 'the catalogue rig (paper set, no uncertainty)'}, windows of {problem.window_s:g} s"
+    ]
+    for span, windows in (("train", problem.train), ("validate", problem.validate)):
+        n = scores[span]["nrmse"]
+        lines.append(
+            f"  baseline.{span}.nrmse  theta {n['theta']:.4g}  alpha {n['alpha']:.4g}  "
+            f"({span} span {windows.span[0]:g}:{windows.span[1]:g} s, {windows.count} windows)"
+        )
+    return "\n".join(lines)

@@ -106,28 +106,6 @@ def _config_report(config_file) -> tuple[dict, str]:
     return result, text
 
 
-def data_baseline(data, config_file=None, units: str = "rad", columns=None) -> str:
-    """The baseline NRMSE of the config's rig on a record (``udesmc validate-model --data``): the lines to print."""
-    from udesmc.identify import data as datamod
-    from udesmc.identify import runner
-
-    record = datamod.read_csv(data, units=units, columns=columns)
-    base = runner.load_base(config_file)
-    problem = runner.setup(record, base, (), None, None, runner.WINDOW_S)
-    scores = runner.baseline(problem)
-    lines = [
-        f"udesmc validate-model: {record.source} against the rig of "
-        f"{config_file or 'the catalogue rig (paper set, no uncertainty)'}, windows of {problem.window_s:g} s"
-    ]
-    for span, windows in (("train", problem.train), ("validate", problem.validate)):
-        n = scores[span]["nrmse"]
-        lines.append(
-            f"  baseline.{span}.nrmse  theta {n['theta']:.4g}  alpha {n['alpha']:.4g}  "
-            f"({span} span {windows.span[0]:g}:{windows.span[1]:g} s, {windows.count} windows)"
-        )
-    return "\n".join(lines)
-
-
 @locked_output
 def validate_model(out: str | os.PathLike = "results", config_file=None) -> list[Path]:
     """Run the validation and write the JSON, Markdown and PNG files into ``out``; return their paths.
