@@ -14,9 +14,30 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal as sps
+from scipy import signal
 
 from udesmc import errors
+
+__all__ = [
+    "STATUSES",
+    "StatusRule",
+    "amplitude",
+    "chatter_metrics",
+    "cycle_frequency",
+    "dominant_frequency",
+    "has_cycle",
+    "high_frequency_ratio",
+    "high_frequency_rms",
+    "initial_abs",
+    "peak_abs",
+    "rms",
+    "status",
+    "step_metrics",
+    "total_variation_rate",
+    "welch_psd",
+    "welch_segment",
+    "zero_crossing_rate",
+]
 
 
 def _as2d(x) -> np.ndarray:
@@ -72,7 +93,7 @@ def welch_psd(u, dt: float, nperseg: int | None = None):
     K = u.shape[-1]
     if K < 16:
         raise errors.ConfigError(f"window of {K} samples is too short; allowed: at least 16 samples")
-    return sps.welch(u, fs=1.0 / dt, window="hann", nperseg=welch_segment(K, nperseg), detrend="linear", axis=-1)
+    return signal.welch(u, fs=1.0 / dt, window="hann", nperseg=welch_segment(K, nperseg), detrend="linear", axis=-1)
 
 
 _welch = welch_psd
@@ -120,11 +141,15 @@ def zero_crossing_rate(x, dt: float, remove_mean: bool = False) -> np.ndarray:
 
 
 def chatter_metrics(u, sigma, dt: float, cutoff_hz: float) -> dict[str, np.ndarray]:
-    """The chatter metrics of ``docs/chatter-metrics.md`` by name, each of shape (N,)."""
+    """Return the chatter metrics of ``docs/chatter-metrics.md`` by name, each of shape (N,).
+
+    ``f_dominant_hz`` is the Welch peak of u; the chatter frequency ``f_ch_hz`` is that peak only
+    where the status rule sees a cycle (:func:`cycle_frequency`, which needs the rule's thresholds).
+    """
     return {
         "rms_sigma": rms(sigma),
         "amplitude": amplitude(sigma),
-        "f_ch_hz": dominant_frequency(u, dt),
+        "f_dominant_hz": dominant_frequency(u, dt),
         "tv_rate": total_variation_rate(u, dt),
         "hf_ratio": high_frequency_ratio(u, dt, cutoff_hz),
         "zero_crossing_rate": zero_crossing_rate(sigma, dt),

@@ -7,3 +7,5 @@ intervals, :mod:`~udesmc.identify.report` writes the files, :mod:`~udesmc.identi
 the command, :mod:`~udesmc.identify.demo` makes the synthetic lab record of ``--demo``.
 See ``docs/identification.md``.
 """
+
+__all__ = []

@@ -22,6 +22,19 @@ import numpy as np
 
 from udesmc.errors import ConfigError
 
+__all__ = [
+    "MIN_SAMPLES",
+    "OPTIONAL",
+    "REQUIRED",
+    "STEP_TOLERANCE",
+    "UNITS",
+    "Record",
+    "check_record",
+    "parse_columns",
+    "parse_span",
+    "read_csv",
+]
+
 #: the columns a record must have, and the optional ones
 REQUIRED = ("t", "voltage", "theta", "alpha")
 OPTIONAL = ("theta_dot", "alpha_dot")

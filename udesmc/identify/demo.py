@@ -22,6 +22,8 @@ from udesmc.identify.data import Record, check_record
 from udesmc.sensors import Sensors
 from udesmc.testbed import config as cfgmod
 
+__all__ = ["FIT", "SECONDS", "SESSION", "TRUTH", "base_config", "record", "true_config"]
+
 #: the demo's "true" values of the fitted keys
 TRUTH = {
     "plant.parameters.spring_stiffness": 1.2 * 1.248,

@@ -30,6 +30,18 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
+__all__ = [
+    "FD_STEP",
+    "IDENTIFIABLE_HALF_WIDTH",
+    "MAX_ITERATIONS",
+    "SINGULAR_RATIO",
+    "STRONG_CORRELATION",
+    "FitResult",
+    "autocorrelation_time",
+    "intervals",
+    "run_fit",
+]
+
 #: a parameter is identifiable when its 95 % half-width is at most this fraction of its scale
 IDENTIFIABLE_HALF_WIDTH = 0.1
 #: correlations above this (in magnitude) are reported as strong

@@ -24,6 +24,24 @@ from udesmc.rig.parameters import RigParameters
 from udesmc.testbed import config as cfgmod
 from udesmc.testbed.scenario import true_parameters
 
+__all__ = [
+    "BOUND_FACTOR",
+    "DEFAULT_FIT",
+    "FIXED_BOUNDS",
+    "PLANT_KEYS",
+    "RECORD_KEYS",
+    "FitKey",
+    "allowed_keys",
+    "default_bounds",
+    "drifts",
+    "fit_config",
+    "initial_value",
+    "offsets",
+    "parse_fit",
+    "plant_parameters",
+    "with_values",
+]
+
 #: the default fit set: what a position record of the rig determines
 DEFAULT_FIT = (
     "plant.parameters.spring_stiffness",

@@ -45,6 +45,8 @@ from udesmc.rig.builder import build_spec
 from udesmc.testbed import config as cfgmod
 from udesmc.testbed.scenario import model_options
 
+__all__ = ["LINEAR_INTERPOLATION", "MAX_REPLAY_TIMESTEP", "MujocoReplay", "replay_timestep", "sysid"]
+
 #: the largest physics step of the replay, s (the builder's default; RK4 at 0.5 ms equals the exact
 #: step map to about 1e-10, docs/rig-parameters.md): a finer plant.timestep is coarsened to it
 MAX_REPLAY_TIMESTEP = 5e-4

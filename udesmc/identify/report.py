@@ -13,6 +13,8 @@ from udesmc.identify import fit as fitmod
 from udesmc.identify import toml_out
 from udesmc.reports import ReportWriter, figure, package_versions
 
+__all__ = ["FIGURES", "document", "markdown", "recordings", "span_figure", "write"]
+
 FIGURES = {"train": "identify_train.png", "validate": "identify_validate.png"}
 
 

@@ -24,6 +24,22 @@ from udesmc.identify import keys as keymod
 from udesmc.identify import windows as winmod
 from udesmc.testbed import config as cfgmod
 
+__all__ = [
+    "CHANNELS",
+    "WINDOW_S",
+    "Identification",
+    "Problem",
+    "baseline",
+    "data_baseline",
+    "default_base",
+    "identify",
+    "load_base",
+    "nrmse",
+    "replay_for",
+    "run",
+    "setup",
+]
+
 #: the default window length, s
 WINDOW_S = 1.0
 CHANNELS = ("theta", "alpha")

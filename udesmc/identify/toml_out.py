@@ -7,6 +7,8 @@ import math
 
 from udesmc.testbed import config as cfgmod
 
+__all__ = ["dumps"]
+
 
 def _value(value) -> str:
     if isinstance(value, bool):

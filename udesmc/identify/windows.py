@@ -26,6 +26,17 @@ from scipy.signal import savgol_filter
 from udesmc.errors import ConfigError
 from udesmc.identify.data import Record
 
+__all__ = [
+    "SMOOTHING_ORDER",
+    "SMOOTHING_WINDOW_S",
+    "Smoothed",
+    "Windows",
+    "cut",
+    "quietness",
+    "smooth",
+    "smoothing_samples",
+]
+
 #: length of the Savitzky-Golay smoothing window, s
 SMOOTHING_WINDOW_S = 0.04
 #: polynomial order of the Savitzky-Golay filter

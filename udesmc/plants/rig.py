@@ -29,6 +29,17 @@ from udesmc.rig import analytic
 from udesmc.rig.builder import ModelOptions, build_model
 from udesmc.rig.parameters import RigParameters, disturbance_torque_per_volt
 
+__all__ = [
+    "ROLLOUT_MIN_BATCH",
+    "STATE_NAMES",
+    "STEPPING",
+    "AnalyticRig",
+    "MujocoRig",
+    "MujocoState",
+    "mujoco_advance",
+    "mujoco_read",
+]
+
 #: the state of both rig plants
 STATE_NAMES = ("theta", "alpha", "theta_dot", "alpha_dot")
 #: how a MujocoRig advances its N plants (see MujocoRig)
@@ -165,7 +176,7 @@ class MujocoRig(_Rig):
             # MuJoCo's silent reset to the initial state (the loop reports the first bad sample)
             model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
         self.timestep = float(self.models[0].opt.timestep)
-        self.voltage_limit = options.voltage_limit
+        self.voltage_limit = options.voltage_limit or None  # 0 = no limit (the convention of udesmc.rig.effects)
         m = self.models[0]
         theta, alpha = m.joint("theta"), m.joint("alpha")
         # resolved once by name; the hot loop then uses the addresses
