@@ -17,6 +17,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from udesmc.errors import ConfigError
 from udesmc.rig import effects
 from udesmc.rig.builtin_effects import FRICTIONS, LUGRE_RK4_MAX_TIMESTEP, SPRINGS
 from udesmc.rig.options import ACTUATORS, INTEGRATOR_NAMES, ModelOptions

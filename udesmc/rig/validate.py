@@ -405,25 +405,19 @@ def _passed(report: dict) -> dict:
 
 
 def linear_check(params: RigParameters, options) -> dict:
-    """A, B of the MuJoCo rig built from ``params`` against eq. (41) of the same parameters.
+    """Return A, B of the MuJoCo rig built from ``params`` against eq. (41) of the same parameters.
 
-    The rig is built with ``options`` but its linear physics only (linear spring, no friction, no
-    delay, no inductance, no current limit: the effects eq. (41) does not have), and linearised both
-    ways of :func:`linearize`. For ``udesmc validate-model --config``: a non-default parameter set
-    (``[plant.parameters]``, uncertainty factors) reaches both engines alike.
+    The rig is built with the step and integrator of ``options`` and its linear physics only: every
+    registered effect at its default (linear spring, no friction, no delay, no inductance, no current
+    limit: the effects eq. (41) does not have), and linearised both ways of :func:`linearize`. For
+    ``udesmc validate-model --config``: a non-default parameter set (``[plant.parameters]``,
+    uncertainty factors) reaches both engines alike.
     """
     import dataclasses
 
-    linear = dataclasses.replace(
-        options,
-        spring="linear",
-        inductance=False,
-        friction=None,
-        cogging=None,
-        current_limit=None,
-        actuator_delay=0.0,
-        actuator="auto",
-    )
+    from udesmc.rig.options import ModelOptions
+
+    linear = ModelOptions(timestep=options.timestep, integrator=options.integrator)
     model = build_model(params, linear)
     A_an, B_an = analytic.theta_alpha_model(params)
     A_mj, B_mj = linearize(model)

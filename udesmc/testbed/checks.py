@@ -92,6 +92,33 @@ def rig_parameters(values, names, parameter_set: str = "paper") -> None:
             raise errors.ConfigError(text if text.startswith("plant.") else f"plant.parameters.{text}") from None
 
 
+def dcmotor_input_gain(plant) -> None:
+    """Reject a true input gain other than 1 when the effects of ``plant`` need MuJoCo's ``dcmotor``.
+
+    The true input gain is ``plant.parameters.input_gain`` (default 1, the value of both parameter sets)
+    times ``plant.uncertainty.input_gain``. The dcmotor actuator has one motor constant for the torque
+    and the back-EMF (:func:`udesmc.rig.builder.dcmotor_constants`), so it cannot scale the torque per
+    volt alone.
+    """
+    own, factor = plant.parameters.get("input_gain", 1.0), plant.uncertainty.get("input_gain", 1.0)
+    if float(own) * float(factor) == 1.0 or not plant.model.uses_dcmotor:
+        return
+    values = plant.model.effects
+    on = [
+        f"plant.{s.name} = {values[s.name]!r}"
+        for e in effects.effects()
+        if e.needs_dcmotor is not None and e.needs_dcmotor(values)
+        for s in e.settings
+        if values[s.name] != s.default
+    ]
+    key, value = ("parameters", own) if "input_gain" in plant.parameters else ("uncertainty", factor)
+    raise errors.ConfigError(
+        f"plant.{key}.input_gain = {value!r} is not allowed with {', '.join(on)} (MuJoCo's dcmotor actuator: "
+        "its one motor constant sets torque and back-EMF together); allowed: a true input gain of 1, or those "
+        "effects off"
+    )
+
+
 def ude_gains(tau: float, k: float) -> None:
     """Reject a ``controller.tau``, ``controller.k`` pair whose UDE filter gains are not finite.
 

@@ -160,6 +160,7 @@ class PlantConfig:
                     f"plant.uncertainty.{key} = {val!r} is not allowed; allowed: a number (a scale factor > 0)"
                 )
             errors.positive(f"plant.uncertainty.{key}", val)
+        checks.dcmotor_input_gain(self)
         checks.analytic_options(self)
 
     def __getattr__(self, name: str):

@@ -81,7 +81,7 @@ def nominal_parameters(config: TestbedConfig) -> RigParameters:
 
 
 def true_parameters(config: TestbedConfig) -> RigParameters:
-    """Return the simulated plant's parameters: the nominal set with ``plant.parameters``, scaled by ``plant.uncertainty``."""
+    """Return the simulated plant's parameters: the nominal set with ``plant.parameters``, times ``uncertainty``."""
     base = nominal_parameters(config)
     if config.plant.parameters:
         base = dataclasses.replace(base, **{k: float(v) for k, v in config.plant.parameters.items()})
