@@ -31,7 +31,7 @@ from udesmc.recording.blueprint import readable_range
 from udesmc.recording.scene import spring_strips
 
 #: the series of an SMC run (sigma_star differs from sigma below: a start off the surface)
-KEYS = [k for k in SERIES if not k.startswith("control/limit_")]
+KEYS = [k for k in SERIES if not k.startswith(("control/limit_", "identify/"))]
 SCENE_KEYS = ["rig/chassis", "rig/link", "rig/springs"]
 STATIC = ["rig", "rig/base", "rig/chassis/anchors", "rig/link/anchor", "about"]
 

@@ -25,6 +25,8 @@ __all__ = [
     "SERIES",
     "VIEWS",
     "STATE_LABELS",
+    "STATES",
+    "WINDOW_LABELS",
     "SeriesSpec",
     "ViewSpec",
     "PlannedView",
@@ -157,6 +159,53 @@ SERIES: dict[str, SeriesSpec] = {
     "disturbance/d": SeriesSpec(
         "d, matched disturbance (V)", "V", "matched disturbance voltage d(t) at the motor", (140, 86, 75)
     ),
+    # udesmc identify (identify.rrd): a measured record against its replay, window by window
+    **{
+        f"identify/{angle}/measured": SeriesSpec(
+            f"{symbol} measured (rad)",
+            "rad",
+            f"{name} of the record (the encoder's reading, offsets included)",
+            (40, 40, 40),
+            1.0,
+        )
+        for angle, symbol, name in (("theta", "θ", "servo angle theta"), ("alpha", "α", "link deflection alpha"))
+    },
+    **{
+        f"identify/{angle}/{model}": SeriesSpec(
+            f"{symbol} {model} model (rad)",
+            "rad",
+            f"{name} of the {model} model replayed open loop from the measured voltage, each window from its "
+            "measured start (the record's fitted offsets and drifts added); a gap between windows",
+            color,
+            width,
+        )
+        for angle, symbol, name in (("theta", "θ", "servo angle theta"), ("alpha", "α", "link deflection alpha"))
+        for model, color, width in (("baseline", (255, 127, 14), 1.5), ("calibrated", (31, 119, 180), 4.0))
+    },
+    **{
+        f"identify/{angle}_error/{model}": SeriesSpec(
+            f"{symbol} measured − {model} (rad)",
+            "rad",
+            f"prediction error of the {model} model: measured minus simulated {name}, window by window",
+            color,
+        )
+        for angle, symbol, name in (("theta", "θ", "servo angle theta"), ("alpha", "α", "link deflection alpha"))
+        for model, color in (("baseline", (255, 127, 14)), ("calibrated", (31, 119, 180)))
+    },
+    "identify/voltage": SeriesSpec(
+        "V, measured voltage (V)",
+        "V",
+        "the record's motor voltage, the replay's input (held over each sample)",
+        (44, 160, 44),
+    ),
+    "identify/window": SeriesSpec(
+        "window",
+        "-",
+        "the windows as states: training windows (the fit's) and validation windows (held out), alternating shades; "
+        "a gap where no window is",
+        (148, 103, 189),
+        step=True,
+    ),
 }
 
 #: the states of control/branch: value -> (label, colour); the value is the code of eq. 32's branch
@@ -165,12 +214,28 @@ STATE_LABELS: dict[str, tuple[str, tuple[int, int, int]]] = {
     "1": ("1: outside the layer (−ρ sgn)", (214, 39, 40)),
 }
 
+#: the windows of identify.rrd as states: value -> (label, colour), alternating shades within a span
+WINDOW_LABELS: dict[str, tuple[str, tuple[int, int, int]]] = {
+    "1": ("training window 1, 3, 5, …", (31, 119, 180)),
+    "2": ("training window 2, 4, 6, …", (120, 170, 215)),
+    "3": ("validation window 1, 3, 5, …", (255, 127, 14)),
+    "4": ("validation window 2, 4, 6, …", (255, 187, 120)),
+}
+#: every series drawn as states (a StateTimelineView): key -> its labelled values
+STATES: dict[str, dict[str, tuple[str, tuple[int, int, int]]]] = {
+    "control/branch": STATE_LABELS,
+    "identify/window": WINDOW_LABELS,
+}
+
 #: view groups in layout order: group -> title of its row
 GROUPS = {
     "tracking": "does the plant follow the model?",
     "control": "what does the controller do?",
     "sliding": "does it chatter? (sliding variable, estimator)",
     "controller": "the controller's own signals",
+    "identify_theta": "servo angle θ: measured against the replayed models",
+    "identify_alpha": "link deflection α: measured against the replayed models",
+    "identify_input": "the record's voltage and the windows",
 }
 
 
@@ -222,6 +287,26 @@ VIEWS: tuple[ViewSpec, ...] = (
         name_alone="true lumped uncertainty e (V)",
     ),
     ViewSpec("estimation error ê − e (V)", ("estimator/error",), "sliding", 2),
+    *(
+        view
+        for angle, symbol in (("theta", "θ"), ("alpha", "α"))
+        for view in (
+            ViewSpec(
+                f"{symbol}: measured, baseline and calibrated model (rad)",
+                tuple(f"identify/{angle}/{m}" for m in ("measured", "baseline", "calibrated")),
+                f"identify_{angle}",
+                0,
+            ),
+            *(
+                ViewSpec(f"{symbol} error, {m} (rad)", (f"identify/{angle}_error/{m}",), f"identify_{angle}", column)
+                for column, m in ((1, "baseline"), (2, "calibrated"))
+            ),
+        )
+    ),
+    ViewSpec("measured voltage (V)", ("identify/voltage",), "identify_input", 0),
+    ViewSpec(
+        "windows: training (fitted) and validation (held out)", ("identify/window",), "identify_input", 1, "state"
+    ),
 )
 
 

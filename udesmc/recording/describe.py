@@ -48,45 +48,11 @@ def _flat(d: Mapping, prefix: str = "") -> list[tuple[str, str]]:
     return out
 
 
-def describe_run(
-    name: str,
-    *,
-    sample_time: float,
-    series_stride: int,
-    scene_stride: int | None,
-    deflection_gain: float,
-    entities: list[tuple[str, str]],
-    config: Mapping | None,
-    metrics: Mapping | None,
-    units: Mapping[str, str] | None = None,
-    live: bool = False,
-) -> str:
-    """The Markdown description of one run.
-
-    Parameters
-    ----------
-    name : str
-        The run's name.
-    sample_time : float
-        Spacing of the run's samples (the loop's sample time), s.
-    series_stride, scene_stride : int
-        Every how many samples the time series and the 3D scene were kept (scene None:
-        no scene).
-    deflection_gain : float
-        Magnification of alpha in the 3D scene.
-    entities : list of (key, entity path)
-        The recorded series, for the entity table.
-    config, metrics : mapping or None
-        Shown as tables (flattened dotted keys).
-    units : mapping, optional
-        Units of series outside the catalog.
-    live : bool
-        The text of a stream still running (no metrics yet).
-    """
+def _run_guide(sample_time: float, series_stride: int, scene_stride: int | None, deflection_gain: float) -> list:
+    """Return the sampling notes and the view guide of a closed-loop run (Markdown lines)."""
     rate = 1.0 / sample_time
     kept = rate / series_stride
-    parts = [f"# {name}", ""]
-    parts += [
+    parts = [
         "## Sampling",
         "",
         f"The loop ran at {rate:g} Hz (h = {sample_time:g} s). The time series hold every "
@@ -111,6 +77,53 @@ def describe_run(
     parts += ["## How to read the views", ""]
     parts += [f"- **{group}**: {text}" for group, text in HOW_TO_READ.items()]
     parts += ["", "Branch states: " + "; ".join(label for label, _ in STATE_LABELS.values()) + ".", ""]
+    return parts
+
+
+def describe_run(
+    name: str,
+    *,
+    sample_time: float,
+    series_stride: int,
+    scene_stride: int | None,
+    deflection_gain: float,
+    entities: list[tuple[str, str]],
+    config: Mapping | None,
+    metrics: Mapping | None,
+    units: Mapping[str, str] | None = None,
+    live: bool = False,
+    guide: str | None = None,
+) -> str:
+    """Return the Markdown description of one run.
+
+    Parameters
+    ----------
+    name : str
+        The run's name.
+    sample_time : float
+        Spacing of the run's samples (the loop's sample time), s.
+    series_stride, scene_stride : int
+        Every how many samples the time series and the 3D scene were kept (scene None:
+        no scene).
+    deflection_gain : float
+        Magnification of alpha in the 3D scene.
+    entities : list of (key, entity path)
+        The recorded series, for the entity table.
+    config, metrics : mapping or None
+        Shown as tables (flattened dotted keys).
+    units : mapping, optional
+        Units of series outside the catalog.
+    live : bool
+        The text of a stream still running (no metrics yet).
+    guide : str, optional
+        How to read the recording (Markdown), in place of the sampling notes and the view
+        guide of a closed-loop run.
+    """
+    parts = [f"# {name}", ""]
+    if guide is not None:
+        parts += [guide.strip(), ""]
+    else:
+        parts += _run_guide(sample_time, series_stride, scene_stride, deflection_gain)
     if metrics:
         parts += ["## Metrics", "", _table(_flat(metrics), ("metric", "value")), ""]
     elif live:

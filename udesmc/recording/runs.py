@@ -36,7 +36,8 @@ class RunRecording:
     series : dict of str to numpy.ndarray
         Entity path (see ``docs/recording.md``, e.g. ``"tracking/y"``) to a (T,) array in
         the signal's SI unit. NaN shows as a gap. Paths may not start with ``rig`` or
-        ``about``; ``control/branch`` holds the branch code 0/1.
+        ``about``; ``control/branch`` holds the branch code 0/1 (and ``identify/window`` its code,
+        :data:`~udesmc.recording.catalog.WINDOW_LABELS`).
     theta, alpha : numpy.ndarray or None
         (T,) servo angle and link deflection, rad; the 3D scene is recorded only with
         theta (alpha None means a rigid link).
@@ -58,6 +59,10 @@ class RunRecording:
         Shown in the run's description (a Markdown text document).
     units : dict of str to str
         Units of series keys outside the catalog (a controller's own signals).
+    guide : str or None
+        How to read this recording (Markdown), in the description in place of the
+        testbed's sampling notes and view guide (a recording that is not a closed-loop run,
+        such as ``udesmc identify``'s); None: the testbed's.
     """
 
     name: str
@@ -75,6 +80,7 @@ class RunRecording:
     config: Mapping | None = None
     metrics: Mapping | None = None
     units: dict[str, str] = field(default_factory=dict)
+    guide: str | None = None
 
 
 def kept_rows(offset: int, n: int, stride: int) -> slice:

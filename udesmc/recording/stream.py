@@ -29,7 +29,7 @@ import pyarrow as pa
 from udesmc.errors import ConfigError
 from udesmc.recording import columns
 from udesmc.recording.blueprint import TIMELINE, build_blueprint
-from udesmc.recording.catalog import SERIES, STATE_LABELS, series_label
+from udesmc.recording.catalog import SERIES, STATES, series_label
 from udesmc.recording.describe import describe_run
 from udesmc.recording.runs import CheckedRun, RunRecording, check_block, check_runs, kept_rows
 from udesmc.recording.scene import log_static_scene, send_scene
@@ -84,14 +84,13 @@ class RunLogger:
         import rerun as rr
 
         path = self.run.path(key)
-        if key == "control/branch":
-            values = list(STATE_LABELS)
+        if key in STATES:
+            labels = STATES[key]
+            values = list(labels)
             self.rec.log(
                 path,
                 rr.StateConfiguration(
-                    values=values,
-                    labels=[STATE_LABELS[v][0] for v in values],
-                    colors=[STATE_LABELS[v][1] for v in values],
+                    values=values, labels=[labels[v][0] for v in values], colors=[labels[v][1] for v in values]
                 ),
                 static=True,
             )
@@ -150,7 +149,7 @@ class RunLogger:
                     if np.array_equal(values, series[twin][rows]):
                         continue
                     self._unhide(key, twin)
-                if key == "control/branch":
+                if key in STATES:
                     self._send_states(key, t, values)
                     continue
                 fields.append(columns.scalar_field(self.run.path(key)))
@@ -232,6 +231,7 @@ class RunLogger:
             config=r.config,
             metrics=metrics if metrics is not None else r.metrics,
             units=r.units,
+            guide=r.guide,
             live=self.live and metrics is None,
         )
 
