@@ -1,6 +1,7 @@
-"""The files of ``udesmc identify``: ``identify.json``, ``identify.md``, ``identify_train.png``,
-``identify_validate.png``, ``identify.rrd`` and ``calibrated.toml``, written all or nothing
-through :class:`udesmc.reports.ReportWriter`.
+"""The files of ``udesmc identify``, written all or nothing through :class:`udesmc.reports.ReportWriter`.
+
+``identify.json``, ``identify.md``, ``identify_train.png``, ``identify_validate.png``,
+``identify.rrd`` and ``calibrated.toml``.
 """
 
 from __future__ import annotations
@@ -10,10 +11,10 @@ import time
 import numpy as np
 
 from udesmc.identify import fit as fitmod
-from udesmc.identify import toml_out
+from udesmc.identify import rrd, toml_out
 from udesmc.reports import ReportWriter, figure, package_versions
 
-__all__ = ["FIGURES", "document", "markdown", "recordings", "span_figure", "write"]
+__all__ = ["FIGURES", "TORQUE_SCALE", "document", "markdown", "span_figure", "write"]
 
 FIGURES = {"train": "identify_train.png", "validate": "identify_validate.png"}
 
@@ -85,6 +86,7 @@ def document(result, *, base_name: str, units: str, columns, truth: dict | None)
             "strongly_correlated": strong,
             "condition_number_scaled_jtj": iv["condition_number"],
             "weakest_direction": {n: float(v) for n, v in zip(names, weakest, strict=False)},
+            "weakest_direction_relative": _relative(p.fit, result.values, weakest),
             "rule": f"identifiable: finite 95 % interval with half-width <= {fitmod.IDENTIFIABLE_HALF_WIDTH:g} of the "
             "parameter's scale (|initial|, or the half-range of its bounds at 0)",
         },
@@ -104,6 +106,26 @@ def document(result, *, base_name: str, units: str, columns, truth: dict | None)
     if truth is not None:
         doc["truth"] = dict(truth)
     return doc
+
+
+#: the keys that scale together along the torque-scale direction (docs/identification.md, "Identifiability")
+TORQUE_SCALE = ("spring_stiffness", "servo_inertia", "link_inertia", "input_gain", "coulomb_friction")
+
+
+def _relative(fit, values, direction) -> dict:
+    """Return the weakest direction as relative changes d(value)/value, its median |change| scaled to 1."""
+    scales = np.array([k.scale for k in fit])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = np.where(np.asarray(values) != 0, np.asarray(direction) * scales / np.asarray(values), 0.0)
+    size = np.abs(rel)
+    typical = float(np.median(size[size > 1e-3 * size.max()])) if size.max() > 0 else 1.0
+    return {_name(k.key): float(v / typical) for k, v in zip(fit, rel, strict=True)}
+
+
+def _is_torque_scale(relative: dict) -> bool:
+    """Return whether the direction moves every fitted key of :data:`TORQUE_SCALE` (three or more) by one factor."""
+    changes = [relative[n] for n in TORQUE_SCALE if n in relative]
+    return len(changes) >= 3 and all(abs(c - changes[0]) <= 0.1 * abs(changes[0]) for c in changes)
 
 
 def _replay(result) -> dict:
@@ -135,7 +157,8 @@ def markdown(doc: dict, files: list[str]) -> str:
     lines = [
         "# Identification of the rig model",
         "",
-        f"Record: `{doc['record']['source']}`, {doc['record']['samples']} samples at {1 / doc['record']['step_s']:.4g} Hz "
+        f"Record: `{doc['record']['source']}`, {doc['record']['samples']} samples at "
+        f"{1 / doc['record']['step_s']:.4g} Hz "
         f"({doc['record']['duration_s']:.4g} s). Base config: {doc['base_config']}. Replay: {doc['replay']['engine']} "
         f"engine, step {doc['replay']['timestep']:g} s, {doc['replay']['integrator']}, friction "
         f"{doc['replay']['friction']}. Windows of {doc['window_s']:g} s from the smoothed measured positions; "
@@ -158,24 +181,30 @@ def markdown(doc: dict, files: list[str]) -> str:
     lines += ["", "## Parameters", "", head, "|---|---|---|---|---|" + ("---|" if has_truth else "")]
     for e in doc["parameters"].values():
         interval = f"[{_fmt(e['low95'])}, {_fmt(e['high95'])}]" if e["low95"] is not None else "not determined"
-        row = f"| `{e['key']}` | {e['initial']:.5g} | {e['value']:.5g} | {interval} | {'yes' if e['identifiable'] else 'no'} |"
+        yes = "yes" if e["identifiable"] else "no"
+        row = f"| `{e['key']}` | {e['initial']:.5g} | {e['value']:.5g} | {interval} | {yes} |"
         if has_truth:
             row += f" {_fmt(e.get('truth'))} |"
         lines.append(row)
     ident = doc["identifiability"]
     lines += ["", "## What the data determine", ""]
     if ident["not_determined"]:
-        direction = sorted(ident["weakest_direction"].items(), key=lambda kv: -abs(kv[1]))
-        moving = ", ".join(f"{n} ({v:+.2f})" for n, v in direction if abs(v) > 0.1)
+        relative = ident["weakest_direction_relative"]
+        direction = sorted(relative.items(), key=lambda kv: -abs(kv[1]))
+        moving = ", ".join(f"{n} {v:+.3g}" for n, v in direction if abs(v) > 0.05)
         lines.append(
-            f"Not determined by this record: {', '.join(ident['not_determined'])}. The weakest direction of the "
-            f"scaled J^T J (condition number {ident['condition_number_scaled_jtj']:.3g}) moves {moving}."
+            f"Not determined by this record: {', '.join(ident['not_determined'])}. Along the weakest direction "
+            f"of J^T J (condition number {ident['condition_number_scaled_jtj']:.3g}) the values change in the "
+            f"ratios (relative changes, d value / value): {moving}."
         )
-        lines.append(
-            "If it moves the inertias, the stiffness, the input gain and the friction together, it is the torque "
-            "scale, which a position record cannot fix: hold one of them at a known value (the link inertia "
-            "from the link's mass and length, m l^2/3) by leaving it out of --fit. See docs/identification.md."
-        )
+        if _is_torque_scale(relative):
+            lines.append(
+                "This is the torque scale: the inertias, the stiffness, the input gain and the Coulomb friction "
+                "scaled by one factor (and the viscous damping so that the total damping with the back-EMF's is "
+                "too) leave the motion unchanged, so a record of positions and voltage cannot fix it. Hold one "
+                "of them at a known value: the default fit set holds the link inertia (from the link's mass and "
+                "length, m l^2/3). See docs/identification.md, Identifiability."
+            )
     else:
         lines.append(f"Every fitted key is determined ({ident['rule']}).")
     if ident["strongly_correlated"]:
@@ -223,46 +252,6 @@ def span_figure(result, span: str):
     return fig
 
 
-def recordings(result, doc: dict) -> list:
-    """Return the runs of ``identify.rrd``: the measured record, and the baseline and calibrated replays per window."""
-    from udesmc import recording
-
-    p = result.problem
-    r = p.record
-    n = r.t.size
-    series = {"measured": {"angles/theta": r.theta, "angles/alpha": r.alpha, "control/voltage": r.voltage}}
-    for model in ("baseline", "calibrated"):
-        sim = np.full((n, 2), np.nan)
-        for span, windows in (("train", p.train), ("validate", p.validate)):
-            rows = windows.samples()
-            sim[rows] = result.predictions[span][model]
-        series[model] = {
-            "angles/theta": sim[:, 0],
-            "angles/alpha": sim[:, 1],
-            "identify/theta_error": r.theta - sim[:, 0],
-            "identify/alpha_error": r.alpha - sim[:, 1],
-            "control/voltage": r.voltage,
-        }
-    units = {"identify/theta_error": "rad", "identify/alpha_error": "rad"}
-    runs = []
-    for name, s in series.items():
-        metrics = {"nrmse": doc[name]} if name in ("baseline", "calibrated") else None
-        runs.append(
-            recording.RunRecording(
-                name=name,
-                time=r.t,
-                series=s,
-                theta=np.nan_to_num(s["angles/theta"]) if name == "measured" else None,
-                alpha=np.nan_to_num(s["angles/alpha"]) if name == "measured" else None,
-                voltage_limit=p.config.plant.voltage_limit or None,
-                config={"record": doc["record"], "window_s": doc["window_s"], "spans": doc["spans"]},
-                metrics=metrics,
-                units=units,
-            )
-        )
-    return runs
-
-
 def write(out, result, *, base_name, units, columns, truth, started, config_file=None):
     """Write every file of the report into ``out`` (all or nothing); return their paths."""
     from udesmc import recording
@@ -273,7 +262,7 @@ def write(out, result, *, base_name, units, columns, truth, started, config_file
     for span, name in FIGURES.items():
         writer.figure(name, span_figure(result, span))
     recording.write_recording(
-        writer.staged_path("identify.rrd"), recordings(result, doc), application_id="udesmc-identify"
+        writer.staged_path("identify.rrd"), rrd.recordings(result, doc), application_id="udesmc-identify"
     )
     fitted = ", ".join(f"{k.key} = {v:.6g}" for k, v in zip(result.problem.fit, result.values, strict=False))
     header = (
