@@ -168,6 +168,24 @@ def _identify(args) -> int:
     return 0
 
 
+#: ``udesmc identify --help``'s epilog: the default fit set (udesmc.identify.keys.DEFAULT_FIT; a test keeps them equal)
+_IDENTIFY_EPILOG = """\
+default fit set (without --fit):
+  plant.parameters.spring_stiffness, plant.parameters.viscous_damping,
+  plant.parameters.servo_inertia, plant.coulomb_friction, plant.parameters.input_gain,
+  plant.actuator_delay
+
+The link inertia (plant.parameters.link_inertia) is held at the base config's value, the
+catalogue one (from the link's mass and length, m l^2/3, in the quanser set): a record of
+positions and voltage cannot tell the torques from the inertias (scaling the inertias, the
+stiffness, the input gain, the friction and the total damping together leaves the motion
+unchanged). Fit it only with another of these held; the report flags the direction as not
+determined otherwise. Other keys:
+plant.parameters.NAME (any rig parameter), record.theta_offset, record.alpha_offset,
+record.theta_drift, record.alpha_drift (the record's, not written to calibrated.toml).
+"""
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="udesmc", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -280,13 +298,22 @@ def build_parser() -> argparse.ArgumentParser:
     )
     cmp_.set_defaults(handler=_compare)
 
-    ide = sub.add_parser("identify", help="calibrate the rig model to a measured record (docs/identification.md)")
+    ide = sub.add_parser(
+        "identify",
+        help="calibrate the rig model to a measured record (docs/identification.md)",
+        description="Calibrate the rig model of a base config to a measured record (docs/identification.md).",
+        epilog=_IDENTIFY_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     ide.add_argument(
         "data", nargs="?", metavar="DATA.csv", help="the record: t, voltage, theta, alpha [, theta_dot, alpha_dot]"
     )
     ide.add_argument("--config", metavar="BASE.toml", help="base config (default: the paper set, no uncertainty)")
     ide.add_argument(
-        "--fit", action="append", metavar="KEY[=LOW:HIGH]", help="a key to fit, as --set spells it (repeatable)"
+        "--fit",
+        action="append",
+        metavar="KEY[=LOW:HIGH]",
+        help="a key to fit, as --set spells it (repeatable; default: the set below)",
     )
     ide.add_argument("--train", metavar="A:B", help="training span, s (default: the first half)")
     ide.add_argument("--validate", metavar="C:D", help="validation span, s (default: the second half)")

@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from udesmc.identify.data import Record, check_record
+from udesmc.identify.keys import DEFAULT_FIT
 from udesmc.sensors import Sensors
 from udesmc.testbed import config as cfgmod
 
@@ -32,16 +33,9 @@ TRUTH = {
     "plant.parameters.input_gain": 0.9,
     "plant.actuator_delay": 0.002,
 }
-#: the keys the demo fits: the default set without the link inertia, held at its value (which the truth
-#: keeps): a position record cannot fix the torque scale (docs/identification.md, "Identifiability")
-FIT = (
-    "plant.parameters.spring_stiffness",
-    "plant.parameters.viscous_damping",
-    "plant.parameters.servo_inertia",
-    "plant.coulomb_friction",
-    "plant.parameters.input_gain",
-    "plant.actuator_delay",
-)
+#: the keys the demo fits: the default set (udesmc.identify.keys.DEFAULT_FIT; the link inertia held at
+#: its catalogue value, which the truth keeps)
+FIT = DEFAULT_FIT
 #: the lab session (controller, reference, sensors, physics) shared by the truth and the base config
 SESSION = [
     "plant.uncertainty={}",

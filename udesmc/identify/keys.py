@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Any
 
 from udesmc.errors import ConfigError
 from udesmc.rig.parameters import RigParameters
@@ -27,6 +28,7 @@ from udesmc.testbed.scenario import true_parameters
 __all__ = [
     "BOUND_FACTOR",
     "DEFAULT_FIT",
+    "HELD",
     "FIXED_BOUNDS",
     "PLANT_KEYS",
     "RECORD_KEYS",
@@ -42,16 +44,21 @@ __all__ = [
     "with_values",
 ]
 
-#: the default fit set: what a position record of the rig determines
+#: the default fit set: what a position record of the rig determines. The issue's set less the link
+#: inertia, which stays at its catalogue value (the link's mass and length give it): with it, the
+#: inertias, the stiffness, the input gain, the friction and the total damping scale together without
+#: changing the motion (docs/identification.md, "Identifiability"); ``--fit plant.parameters.link_inertia``
+#: adds it back, and the report then flags the direction as not determined
 DEFAULT_FIT = (
     "plant.parameters.spring_stiffness",
     "plant.parameters.viscous_damping",
     "plant.parameters.servo_inertia",
-    "plant.parameters.link_inertia",
     "plant.coulomb_friction",
     "plant.parameters.input_gain",
     "plant.actuator_delay",
 )
+#: the parameter held at its catalogue value so that the default set is identifiable
+HELD = "plant.parameters.link_inertia"
 RECORD_KEYS = ("record.theta_offset", "record.alpha_offset", "record.theta_drift", "record.alpha_drift")
 PLANT_KEYS = ("plant.coulomb_friction", "plant.actuator_delay")
 #: default bounds of the keys that are not scaled from their initial value
@@ -123,7 +130,10 @@ def default_bounds(key: str, initial: float) -> tuple[float, float]:
 
 
 def parse_fit(specs, config: cfgmod.TestbedConfig) -> list[FitKey]:
-    """Return the fit keys of ``--fit`` specs (default :data:`DEFAULT_FIT`), checked: known, unique, bounds around the initial value."""
+    """Return the fit keys of ``--fit`` specs (default :data:`DEFAULT_FIT`).
+
+    Each is checked: known, given once, its bounds around the base config's value.
+    """
     specs = list(specs) if specs else list(DEFAULT_FIT)
     keys = allowed_keys()
     out: list[FitKey] = []
@@ -177,14 +187,15 @@ def fit_config(config: cfgmod.TestbedConfig, keys: list[FitKey]) -> cfgmod.Testb
                 "own Coulomb level in plant.lugre); allowed: plant.friction = 'none' or 'coulomb'"
             )
         if config.plant.friction == "none":
-            config = dataclasses.replace(config, plant=dataclasses.replace(config.plant, friction="coulomb"))
+            coulomb: dict[str, Any] = {"friction": "coulomb"}  # a model key: PlantConfig hands it to its ModelOptions
+            config = dataclasses.replace(config, plant=dataclasses.replace(config.plant, **coulomb))
     return config
 
 
 def with_values(config: cfgmod.TestbedConfig, keys: list[FitKey], values) -> cfgmod.TestbedConfig:
     """``config`` with the plant keys set to ``values`` (the record offsets are not part of a config)."""
     params = dict(config.plant.parameters)
-    plant = {}
+    plant: dict[str, Any] = {}
     for k, v in zip(keys, values, strict=False):
         if k.key.startswith("plant.parameters."):
             params[k.key.split(".", 2)[2]] = float(v)
