@@ -45,14 +45,32 @@ from udesmc.rig.builder import build_spec
 from udesmc.testbed import config as cfgmod
 from udesmc.testbed.scenario import model_options
 
-__all__ = ["LINEAR_INTERPOLATION", "MAX_REPLAY_TIMESTEP", "MujocoReplay", "replay_timestep", "sysid"]
+__all__ = [
+    "LINEAR_INTERPOLATION",
+    "MAX_REPLAY_TIMESTEP",
+    "MODEL_CACHE",
+    "STARTS",
+    "START_BOUNDS",
+    "START_SCALES",
+    "MujocoReplay",
+    "replay_timestep",
+    "sysid",
+]
 
 #: the largest physics step of the replay, s (the builder's default; RK4 at 0.5 ms equals the exact
 #: step map to about 1e-10, docs/rig-parameters.md): a finer plant.timestep is coarsened to it
 MAX_REPLAY_TIMESTEP = 5e-4
 _FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
 #: the actuator attribute ``interp`` for linear interpolation of the history (0 zoh, 1 linear, 2 cubic)
-LINEAR_INTERPOLATION = 1
+LINEAR_INTERPOLATION = 2
+#: the fitted correction of each window's initial state (theta, alpha in rad, theta', alpha' in rad/s):
+#: its scale in the decision vector (about the error of a measured start) and its bound
+START_SCALES = (1e-3, 1e-3, 0.03, 0.03)
+START_BOUNDS = (0.05, 0.05, 3.0, 3.0)
+#: the name of the window starts' parameter in the toolbox's ParameterDict
+STARTS = "window_starts"
+#: models kept by the replay's cache (one per distinct value of the fitted keys)
+MODEL_CACHE = 64
 
 
 def sysid():
@@ -72,7 +90,10 @@ def sysid():
 
 
 def replay_timestep(config: cfgmod.TestbedConfig, step: float) -> tuple[float, int]:
-    """(physics step, steps per sample) of the replay: the largest step <= max(plant.timestep, 0.5 ms) dividing ``step``."""
+    """Return (physics step, steps per sample) of the replay.
+
+    The step is the largest one <= max(plant.timestep, 0.5 ms) that divides the sampling period ``step``.
+    """
     limit = max(config.plant.timestep, MAX_REPLAY_TIMESTEP)
     substeps = max(1, int(math.ceil(step / limit - 1e-9)))
     return step / substeps, substeps
@@ -93,13 +114,33 @@ class MujocoReplay:
         1 / std of the measured theta and alpha (the residual's scale).
     threads : int
         Rollout threads.
+    free_starts : bool
+        Multiple shooting proper: each window's initial state (theta, alpha, theta', alpha') is
+        the measured one plus a correction that the fit estimates with the keys (one
+        parameter :data:`STARTS` of 4 values per window, after the keys in the decision
+        vector). Without (the default) every window starts from the measured state: the
+        prediction the report's NRMSE scores.
     """
 
-    def __init__(self, config, fit, record: Record, smoothed: Smoothed, windows: Windows, weights, threads: int = 2):
+    def __init__(
+        self,
+        config,
+        fit,
+        record: Record,
+        smoothed: Smoothed,
+        windows: Windows,
+        weights,
+        threads: int = 2,
+        free_starts: bool = False,
+    ):
         self.toolbox = sysid()
         self.config, self.fit, self.record, self.windows = config, list(fit), record, windows
         self.weights = np.asarray(weights, dtype=float)
         self.scales = np.array([k.scale for k in self.fit])
+        self.free_starts = bool(free_starts)
+        self.start_scales = np.tile(START_SCALES, windows.count) if self.free_starts else np.zeros(0)
+        self._models: dict[bytes, mujoco.MjModel] = {}
+        self._rollouts: dict = {}  # (window, keys, correction) -> rollout of the last single evaluation
         self.timestep, self.substeps = replay_timestep(config, record.step)
         delay_max = max([config.plant.actuator_delay] + [k.high for k in self.fit if k.key == "plant.actuator_delay"])
         self.nsample = int(math.ceil(delay_max / self.timestep)) + 2 if delay_max > 0 else 0
@@ -112,8 +153,12 @@ class MujocoReplay:
                 low = max(low, self.timestep)
             start = min(max(x, low / k.scale), k.high / k.scale)
             self.params.add(self.toolbox.Parameter(k.key, start, low / k.scale, k.high / k.scale))
+        if self.free_starts:
+            bound = np.tile(np.asarray(START_BOUNDS) / np.asarray(START_SCALES), windows.count)
+            self.params.add(self.toolbox.Parameter(STARTS, np.zeros(bound.size), -bound, bound))
         model0 = self.model(x0)
         self._qadr = 1 + np.array([model0.joint("theta").qposadr[0], model0.joint("alpha").qposadr[0]])
+        self._vadr = 1 + model0.nq + np.array([model0.joint("theta").dofadr[0], model0.joint("alpha").dofadr[0]])
         self._motor = model0.actuator("motor").id
         self._initial = self._initial_states(model0, smoothed)
         self.trajectories = self._trajectories(model0)
@@ -122,10 +167,43 @@ class MujocoReplay:
     # ------------------------------------------------------------------ models
     def candidate(self, x) -> cfgmod.TestbedConfig:
         """Return the config of the decision vector ``x`` (scaled values)."""
-        return keymod.with_values(self.config, self.fit, np.asarray(x, dtype=float) * self.scales)
+        keys = np.asarray(x, dtype=float)[: len(self.fit)]
+        return keymod.with_values(self.config, self.fit, keys * self.scales)
+
+    @property
+    def size(self) -> int:
+        """Length of the decision vector: the keys, then the window starts' corrections (``free_starts``)."""
+        return len(self.fit) + self.start_scales.size
+
+    def full(self, x) -> np.ndarray:
+        """Return the decision vector(s) ``x`` of the keys alone completed with zero start corrections."""
+        x = np.asarray(x, dtype=float)
+        missing = self.size - x.shape[0]
+        if missing <= 0:
+            return x
+        return np.concatenate([x, np.zeros((missing, *x.shape[1:]))], axis=0)
+
+    def starts(self, x) -> np.ndarray:
+        """(n, 4) corrections of the windows' initial states of the decision vector ``x`` (zeros without them)."""
+        x = np.asarray(x, dtype=float)
+        if not self.free_starts:
+            return np.zeros((self.windows.count, 4))
+        return (x[len(self.fit) : self.size] * self.start_scales).reshape(-1, 4)
 
     def model(self, x) -> mujoco.MjModel:
-        """Return the rig of the decision vector ``x``, built by the builder, with the replay's step and delay buffer."""
+        """Return the rig of the decision vector ``x``, built by the builder, with the replay's step and delay buffer.
+
+        Models are cached by the values of the keys (a start correction does not change the rig).
+        """
+        keys = np.asarray(x, dtype=float)[: len(self.fit)]
+        tag = keys.tobytes()
+        if tag not in self._models:
+            if len(self._models) >= MODEL_CACHE:
+                self._models.pop(next(iter(self._models)))
+            self._models[tag] = self._compile(keys)
+        return self._models[tag]
+
+    def _compile(self, x) -> mujoco.MjModel:
         config = self.candidate(x)
         options = dataclasses.replace(model_options(config), timestep=self.timestep)
         spec = build_spec(keymod.plant_parameters(config), options)
@@ -144,9 +222,11 @@ class MujocoReplay:
 
     # ---------------------------------------------------------- measured data
     def _initial_states(self, model, smoothed: Smoothed) -> np.ndarray:
-        """(n, nstate) full-physics initial states: the measured positions, the smoothed velocities, the voltage
-        history before each window in the actuator's buffer (0 V before the record, as when a QUARC model
-        starts), the time of the window's first sample.
+        """Return the (n, nstate) full-physics initial states of the windows.
+
+        The measured positions, the smoothed velocities, the voltage history before each window in the
+        actuator's buffer (0 V before the record, as when a QUARC model starts), the time of the window's
+        first sample.
         """
         data = mujoco.MjData(model)
         nstate = mujoco.mj_stateSize(model, _FULL)
@@ -188,20 +268,47 @@ class MujocoReplay:
     # ------------------------------------------------------------ the hooks
     def _error(self, params, times) -> np.ndarray:
         """(len(times), 2) measurement error of the record at ``times``: offset + drift t."""
-        values = params.as_vector() * self.scales
+        values = params.as_vector()[: len(self.fit)] * self.scales
         return np.asarray(keymod.offsets(self.fit, values)) + np.outer(times, keymod.drifts(self.fit, values))
 
     def _rollout(self, models, datas, control_signal, initial_states, param_dicts, **kwargs):
-        """Return the toolbox's custom rollout: each window starts from the measured positions minus the record's error."""
+        """Return the toolbox's custom rollout: each window's start is the measured state less the record's error.
+
+        Positions less offset + drift t, velocities less the drift rate; plus the fitted corrections of the
+        window starts (``free_starts``).
+        """
         starts = np.array(initial_states, dtype=float)
         n = self.windows.count
         t0 = self.record.t[self.windows.starts]
+        tags = []
         for j, params in enumerate(param_dicts):
-            starts[j * n : (j + 1) * n, self._qadr] -= self._error(params, t0)
-        return self.toolbox.sysid_rollout(models, datas, control_signal, starts, **kwargs)
+            rows = slice(j * n, (j + 1) * n)
+            x = params.as_vector()
+            starts[rows, self._qadr] -= self._error(params, t0)
+            starts[rows, self._vadr] -= np.asarray(keymod.drifts(self.fit, x[: len(self.fit)] * self.scales))
+            correction = self.starts(x)
+            starts[rows, self._qadr] += correction[:, :2]
+            starts[rows, self._vadr] += correction[:, 2:]
+            keys = x[: len(self.fit)].tobytes()
+            tags += [(w, keys, correction[w].tobytes()) for w in range(n)]
+        if not self.free_starts:
+            return self.toolbox.sysid_rollout(models, datas, control_signal, starts, **kwargs)
+        # A finite-difference column of one window's start correction changes that window only: the
+        # others are the rollouts of the point the Jacobian is taken at (the last single evaluation).
+        todo = [i for i, tag in enumerate(tags) if tag not in self._rollouts]
+        done = {}
+        if todo:
+            fresh = self.toolbox.sysid_rollout(
+                [models[i] for i in todo], datas, [control_signal[i] for i in todo], starts[todo], **kwargs
+            )
+            done = dict(zip(todo, fresh, strict=True))
+        out = [done[i] if i in done else self._rollouts[tag] for i, tag in enumerate(tags)]
+        if len(param_dicts) == 1:
+            self._rollouts = dict(zip(tags, out, strict=True))
+        return out
 
     def _residual(self, params, predicted, measured, model, return_pred_all, state=None, **kwargs):
-        """Return the toolbox's modify_residual: (measured - (simulated + offsets)) * weights at the record's samples."""
+        """Return the toolbox's modify_residual: (measured - (simulated + offsets)) * weights at the samples."""
         tb = self.toolbox
         simulated = state[self._rows][:, self._qadr] + self._error(params, measured.times)
         if not np.all(np.isfinite(simulated)):
@@ -214,7 +321,7 @@ class MujocoReplay:
     def residuals(self, x) -> np.ndarray:
         """Residuals of the decision vector(s) ``x``: (n,) -> (R,), (n, m) columns -> (R, m); one rollout batch."""
         res, _, _ = self.toolbox.model_residual(
-            np.asarray(x, dtype=float),
+            self.full(x),
             self.params,
             self._build,
             self.trajectories,
@@ -230,9 +337,12 @@ class MujocoReplay:
         return [self.residuals(x)], None, None
 
     def predict(self, x) -> np.ndarray:
-        """(n, K, 2) simulated measured positions (offsets added) of every window at the decision vector ``x``."""
+        """(n, K, 2) simulated measured positions (offsets added) of every window at the decision vector ``x``.
+
+        ``x`` of the keys alone: every window from its measured start.
+        """
         _, predicted, _ = self.toolbox.model_residual(
-            np.asarray(x, dtype=float),
+            self.full(x),
             self.params,
             self._build,
             self.trajectories,

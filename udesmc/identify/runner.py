@@ -63,8 +63,8 @@ def nrmse(measured: np.ndarray, predicted: np.ndarray) -> dict:
     return {c: float(np.sqrt(np.mean(err[:, i] ** 2)) / std[i]) for i, c in enumerate(CHANNELS)}
 
 
-def replay_for(config, fit, record, smoothed, windows, weights, threads: int = 2):
-    """Return the replay of ``windows`` on the base config's engine."""
+def replay_for(config, fit, record, smoothed, windows, weights, threads: int = 2, free_starts: bool = False):
+    """Return the replay of ``windows`` on the base config's engine (``free_starts``: the fit's, see MujocoReplay)."""
     if config.plant.engine == "analytic":
         raise ConfigError(
             "plant.engine = 'analytic' is not allowed for udesmc identify (the replay runs the MuJoCo rig); "
@@ -72,7 +72,7 @@ def replay_for(config, fit, record, smoothed, windows, weights, threads: int = 2
         )
     from udesmc.identify.replay import MujocoReplay
 
-    return MujocoReplay(config, fit, record, smoothed, windows, weights, threads)
+    return MujocoReplay(config, fit, record, smoothed, windows, weights, threads, free_starts)
 
 
 def _weights(record: datamod.Record, windows: winmod.Windows) -> np.ndarray:
@@ -150,27 +150,45 @@ class Identification:
 def run(problem: Problem, threads: int = 2) -> Identification:
     """Fit the problem's keys on its training windows and evaluate both spans before and after."""
     t0 = time.perf_counter()
+    args = (problem.config, problem.fit, problem.record, problem.smoothed)
     reps = {
-        span: replay_for(problem.config, problem.fit, problem.record, problem.smoothed, w, problem.weights, threads)
+        span: replay_for(*args, w, problem.weights, threads)
         for span, w in (("train", problem.train), ("validate", problem.validate))
     }
     scales = reps["train"].scales
     x0 = np.array([k.initial for k in problem.fit]) / scales
-    result = fitmod.run_fit(reps["train"])
+    # first the keys alone, every window from its measured start (robust from far away); then the keys
+    # and every window's start together, from there (multiple shooting proper: the intervals' fit)
+    first = fitmod.run_fit(reps["train"])
+    fitting = replay_for(*args, problem.train, problem.weights, threads, free_starts=True)
+    result = fitmod.run_fit(fitting, start=fitting.full(first.x))
+    result.summary["stages"] = [
+        {"fitted": "the keys, each window from its measured start", **_stage(first.summary)},
+        {"fitted": "the keys and every window's start (4 values each)", **_stage(result.summary)},
+    ]
+    result.summary["iterations"] = first.summary["iterations"] + result.summary["iterations"]
+    result.summary["objective_initial"] = first.summary["objective_initial"]
+    result.summary["seconds"] = first.summary["seconds"] + result.summary["seconds"]
     t1 = time.perf_counter()
     shape = (problem.train.count, problem.train.length, 2)
-    iv = fitmod.intervals(result, shape, scales, reps["train"].toolbox)
-    values = result.x * scales
-    predictions, scores = {}, {"baseline": {}, "calibrated": {}}
+    iv = fitmod.intervals(result, shape, scales, fitting.toolbox)
+    keys = result.x[: len(problem.fit)]
+    values = keys * scales
+    predictions: dict[str, dict] = {}
+    scores: dict[str, dict] = {"baseline": {}, "calibrated": {}}
     for span, rep in reps.items():
         measured = rep.measured()
-        before, after = rep.predict(x0), rep.predict(result.x)
+        before, after = rep.predict(x0), rep.predict(keys)
         predictions[span] = {"measured": measured, "baseline": before, "calibrated": after}
         scores["baseline"][span] = {"nrmse": nrmse(measured, before)}
         scores["calibrated"][span] = {"nrmse": nrmse(measured, after)}
     calibrated = keymod.with_values(problem.config, problem.fit, values)
     seconds = {"fit_s": t1 - t0, "total_s": time.perf_counter() - t0}
     return Identification(problem, result, iv, values, calibrated, predictions, scores, seconds)
+
+
+def _stage(summary: dict) -> dict:
+    return {k: summary[k] for k in ("iterations", "objective_initial", "objective_final", "termination", "seconds")}
 
 
 def _truth(problem: Problem) -> dict:
@@ -207,7 +225,6 @@ def identify(
             from udesmc.identify import demo as demomod
 
             base = demomod.base_config()
-            fit = fit or demomod.FIT
             base_name = "the demo's nominal session (udesmc.identify.demo.base_config)"
             record = None
         else:
@@ -234,7 +251,7 @@ def identify(
 
 
 def data_baseline(data, config_file=None, units: str = "rad", columns=None) -> str:
-    """The baseline NRMSE of the config's rig on a record (``udesmc validate-model --data``): the lines to print."""
+    """Return the lines ``udesmc validate-model --data`` prints: the baseline NRMSE of the config's rig on a record."""
     record = datamod.read_csv(data, units=units, columns=columns)
     base = load_base(config_file)
     problem = setup(record, base, (), None, None, WINDOW_S)
