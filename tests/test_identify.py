@@ -8,9 +8,10 @@ import pytest
 from udesmc import cli
 from udesmc.identify import data as datamod
 from udesmc.identify import demo, runner, toml_out
+from udesmc.identify import fit as fitmod
 from udesmc.identify import keys as keymod
 from udesmc.testbed import config as cfgmod
-from udesmc.testbed.scenario import run_scenarios
+from udesmc.testbed.scenario import run_scenarios, true_parameters
 
 FILES = {
     "identify.json",
@@ -112,10 +113,14 @@ def test_validate_model_data_prints_the_baseline_nrmse_of_identify(tmp_path, cap
         assert f"baseline.{span}.nrmse  theta {score[span]['nrmse']['theta']:.4g}" in text
 
 
-def test_the_default_fit_set_reports_the_torque_scale_as_not_determined(truth_session):
+def test_the_issue_set_with_the_link_inertia_has_the_torque_scale_as_an_exact_null_direction(truth_session):
+    # the issue's set (the default plus the link inertia) on exact data of the true rig: one singular value of the
+    # Jacobian vanishes, along inertias, stiffness, gain, friction and total damping scaled together (the
+    # derivation: docs/identification.md, "Identifiability"), and the report's check marks them not determined
     t, v, x = truth_session
-    rec = datamod.check_record(t, v, x[:, 0], x[:, 1], where="exact")
-    problem = runner.setup(rec, demo.true_config(), (), None, None, 1.0)
+    rec = datamod.check_record(t, v, x[:, 0], x[:, 1], x[:, 2], x[:, 3], where="exact")
+    issue_set = [*keymod.DEFAULT_FIT, keymod.HELD]
+    problem = runner.setup(rec, demo.true_config(), issue_set, None, None, 1.0)
     rep = runner.replay_for(problem.config, problem.fit, rec, problem.smoothed, problem.train, problem.weights)
     from mujoco import minimize
 
@@ -123,11 +128,40 @@ def test_the_default_fit_set_reports_the_torque_scale_as_not_determined(truth_se
     r = rep.residuals(x0)
     jac, _ = minimize.jacobian_fd(rep.residuals, x0[:, None], r[:, None], 1e-6, 0, None)
     _, s, vt = np.linalg.svd(jac, full_matrices=False)
-    direction = dict(zip([k.name for k in problem.fit], vt[-1] / np.sign(vt[-1][2]), strict=False))
-    assert s[-1] < 1e-4 * s[0]  # a direction the data do not see: all torques and inertias scaled together
+    names = [k.name for k in problem.fit]
+    values = x0 * rep.scales
+    relative = vt[-1] * rep.scales / values  # d(value)/value along the null direction
+    relative = dict(zip(names, relative / relative[names.index("servo_inertia")], strict=True))
+    assert s[-1] < 1e-6 * s[0], s  # the next smallest is far above: only one direction is lost
+    assert s[-2] > 1e-4 * s[0], s
     for name in ("spring_stiffness", "servo_inertia", "link_inertia", "input_gain", "coulomb_friction"):
-        assert direction[name] > 0.05, direction
-    assert abs(direction["actuator_delay"]) < 1e-3, direction
+        assert relative[name] == pytest.approx(1.0, abs=1e-3), relative
+    p = true_parameters(demo.true_config())
+    assert relative["viscous_damping"] == pytest.approx(1 + p.back_emf_damping / p.viscous_damping, rel=1e-3)
+    assert abs(relative["actuator_delay"]) < 1e-4, relative
+    fit = fitmod.FitResult(x0, x0, jac, r, {})
+    iv = fitmod.intervals(fit, (problem.train.count, problem.train.length, 2), rep.scales, rep.toolbox)
+    flagged = {
+        n for n, h in zip(names, iv["relative_half_width"], strict=True) if not h <= fitmod.IDENTIFIABLE_HALF_WIDTH
+    }
+    assert flagged == {
+        "spring_stiffness",
+        "viscous_damping",
+        "servo_inertia",
+        "link_inertia",
+        "coulomb_friction",
+        "input_gain",
+    }, flagged
+
+
+def test_the_default_fit_set_is_the_issue_set_without_the_link_inertia_and_the_help_says_so(capsys):
+    assert keymod.HELD == "plant.parameters.link_inertia" and keymod.HELD not in keymod.DEFAULT_FIT
+    assert demo.FIT == keymod.DEFAULT_FIT
+    with pytest.raises(SystemExit):
+        cli.main(["identify", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert all(key in text for key in keymod.DEFAULT_FIT), text
+    assert "link inertia (plant.parameters.link_inertia) is held" in text
 
 
 def test_a_messy_quarc_record_in_degrees_is_identified_with_its_offset(tmp_path, truth_session):
@@ -161,12 +195,37 @@ def test_a_messy_quarc_record_in_degrees_is_identified_with_its_offset(tmp_path,
     for name, e in doc["parameters"].items():
         assert e["identifiable"], name
         scale = 0.01 if name.endswith("_offset") else 0.002 if name.endswith("_drift") else abs(truth[name])
-        tolerance = 0.6 if name.endswith("_drift") else 0.05
+        tolerance = 0.2 if name.endswith("_drift") else 0.02
         assert abs(e["value"] - truth[name]) <= tolerance * scale, (name, e)
-    # on this 3 s training span the friction (1.1 % low, +-0.6 % interval) and the drift (half the truth)
-    # miss their intervals: docs/identification.md, "Limits"; the others are asserted
-    for name in ("alpha_offset", "spring_stiffness", "input_gain", "servo_inertia"):
-        e = doc["parameters"][name]
+    # every truth inside its interval: each window's start is fitted with the keys (docs/identification.md,
+    # "Intervals": with the starts taken from the data, the friction and the drift missed theirs on this record)
+    for name, e in doc["parameters"].items():
         assert e["low95"] <= truth[name] <= e["high95"], (name, e)
     for c in ("theta", "alpha"):
         assert doc["calibrated"]["validate"]["nrmse"][c] < 0.2 * doc["baseline"]["validate"]["nrmse"][c]
+
+
+def test_identify_rrd_shows_measured_against_both_models_window_by_window_in_named_views(demo_run):
+    from udesmc import recording
+    from udesmc.recording import read_recording_summary, read_scalars
+
+    out, doc = demo_run
+    logged = read_recording_summary(out / "identify.rrd")
+    keys = [f"identify/{a}/{m}" for a in ("theta", "alpha") for m in ("measured", "baseline", "calibrated")]
+    keys += [f"identify/{a}_error/{m}" for a in ("theta", "alpha") for m in ("baseline", "calibrated")]
+    keys += ["identify/voltage", "identify/window"]
+    assert set(logged) == {*keys, "about"}, logged
+    plan = recording.view_plan(keys)
+    assert sorted(k for v in plan for k in v.keys) == sorted(keys)  # every entity in exactly one view
+    assert all(v.group.startswith("identify_") for v in plan), plan
+    assert [v.name for v in plan][:2] == ["θ: measured, baseline and calibrated model (rad)", "θ error, baseline (rad)"]
+    # the file's curves are the report's: the calibrated theta's NRMSE over each span's windows, recomputed
+    t, measured = read_scalars(out / "identify.rrd", "identify/theta/measured")
+    _, error = read_scalars(out / "identify.rrd", "identify/theta_error/calibrated")
+    record = demo.record()
+    np.testing.assert_allclose(t, record.t, rtol=0, atol=1e-9)  # the timeline holds nanoseconds
+    np.testing.assert_array_equal(measured, record.theta)
+    for span, (a, b) in (("train", doc["spans"]["train"]), ("validate", doc["spans"]["validate"])):
+        rows = np.isfinite(error) & (error != 0) & (t >= a) & (t <= b)  # residual samples (0 at each window's start)
+        nrmse = np.sqrt(np.mean(error[rows] ** 2)) / measured[rows].std()
+        assert nrmse == pytest.approx(doc["calibrated"][span]["nrmse"]["theta"], rel=1e-9)

@@ -107,16 +107,16 @@ def check_record(
         "theta_dot": theta_dot,
         "alpha_dot": alpha_dot,
     }
-    out: dict[str, np.ndarray | None] = {}
+    out: dict[str, np.ndarray] = {}
     for name, values in arrays.items():
         if values is None:
-            out[name] = None
             continue
         a = np.asarray(values, dtype=float)
         bad = np.flatnonzero(~np.isfinite(a))
         if bad.size:
             raise ConfigError(
-                f"{where}: column {name!r} row {int(bad[0]) + 1} = {float(a[bad[0]])!r} is not allowed; allowed: finite numbers"
+                f"{where}: column {name!r} row {int(bad[0]) + 1} = {float(a[bad[0]])!r} is not allowed; "
+                "allowed: finite numbers"
             )
         out[name] = a
     n = out["t"].size
@@ -140,10 +140,19 @@ def check_record(
         )
     scale = math.pi / 180.0 if units == "deg" else 1.0
     for name in ("theta", "alpha", "theta_dot", "alpha_dot"):
-        if out[name] is not None:
+        if name in out:
             out[name] = out[name] * scale
     step = float((out["t"][-1] - out["t"][0]) / (n - 1))
-    return Record(step=step, source=where, **out)
+    return Record(
+        t=out["t"],
+        voltage=out["voltage"],
+        theta=out["theta"],
+        alpha=out["alpha"],
+        theta_dot=out.get("theta_dot"),
+        alpha_dot=out.get("alpha_dot"),
+        step=step,
+        source=where,
+    )
 
 
 def read_csv(path, units: str = "rad", columns: str | dict | None = None) -> Record:

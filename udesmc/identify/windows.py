@@ -92,9 +92,11 @@ class Windows:
 
 
 def quietness(record: Record, smoothed: Smoothed) -> np.ndarray:
-    """(T,) how badly a window would start at each sample: the largest |acceleration| of either angle within the
-    smoothing window around it, each angle's in units of its RMS acceleration, plus the voltage steps there
-    in units of their RMS (a window that starts on a transient gets a biased initial velocity).
+    """Return (T,) how badly a window would start at each sample.
+
+    The largest |acceleration| of either angle within the smoothing window around it, each angle's in
+    units of its RMS acceleration, plus the voltage steps there in units of their RMS (a window that
+    starts on a transient gets a biased initial velocity).
     """
     n = smoothed.window_samples
     pos = np.column_stack([record.theta, record.alpha])
@@ -118,7 +120,8 @@ def cut(record: Record, span: tuple[float, float], window_s: float, name: str, s
     k = int(round(window_s / record.step))
     if k < 2:
         raise ConfigError(
-            f"--window {window_s!r} is not allowed; allowed: at least 2 samples ({2 * record.step:g} s at this record's "
+            f"--window {window_s!r} is not allowed; allowed: at least 2 samples ({2 * record.step:g} s at this "
+            "record's "
             f"step)"
         )
     t0 = float(record.t[0])
