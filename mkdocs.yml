@@ -101,6 +101,7 @@ nav:
       - Control laws: control-laws.md
       - The status rule: status-rule.md
       - Real rig's sensor chain: rig-sensor-chain.md
+      - Calibrating to a rig: identification.md
       - Reports and figures: reports.md
   - Model and paper:
       - Rig parameters: rig-parameters.md

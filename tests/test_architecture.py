@@ -46,6 +46,7 @@ LAYERS = {
     "udesmc.scale": 8,
     "udesmc.compare": 8,
     "udesmc.gym": 8,
+    "udesmc.identify": 8,
     "udesmc.cli": 9,
 }
 #: output modules: they turn plain arrays into files and depend on nothing but the errors
@@ -64,6 +65,7 @@ CONFINED = {
         "udesmc.plants.mujoco_address",
         "udesmc.gym.env",
         "udesmc.gym.common",
+        "udesmc.identify.replay",
     ),
     "rerun": ("udesmc.recording",)
     + tuple(f"udesmc.recording.{m}" for m in ("runs", "scene", "blueprint", "stream", "rrd", "reading")),

@@ -64,7 +64,18 @@ def _reproduce(args) -> int:
 
 
 def _validate_model(args) -> int:
-    for path in _call("udesmc.reproduce.validation:validate_model", out=args.out):
+    if args.data is not None:
+        print(
+            _call(
+                "udesmc.identify.runner:data_baseline",
+                data=args.data,
+                config_file=args.config,
+                units=args.units,
+                columns=args.columns,
+            )
+        )
+        return 0
+    for path in _call("udesmc.reproduce.validation:validate_model", out=args.out, config_file=args.config):
         print(path)
     return 0
 
@@ -135,9 +146,46 @@ def _compare(args) -> int:
         quick=args.quick,
         out=args.out,
         workers=args.workers,
+        config_file=args.config,
     ):
         print(path)
     return 0
+
+
+def _identify(args) -> int:
+    for path in _call(
+        "udesmc.identify.runner:identify",
+        out=args.out,
+        data=args.data,
+        config_file=args.config,
+        fit=args.fit or (),
+        train=args.train,
+        validate=args.validate,
+        window=args.window,
+        units=args.units,
+        columns=args.columns,
+        demo=args.demo,
+    ):
+        print(path)
+    return 0
+
+
+#: ``udesmc identify --help``'s epilog: the default fit set (udesmc.identify.keys.DEFAULT_FIT; a test keeps them equal)
+_IDENTIFY_EPILOG = """\
+default fit set (without --fit):
+  plant.parameters.spring_stiffness, plant.parameters.viscous_damping,
+  plant.parameters.servo_inertia, plant.coulomb_friction, plant.parameters.input_gain,
+  plant.actuator_delay
+
+The link inertia (plant.parameters.link_inertia) is held at the base config's value, the
+catalogue one (from the link's mass and length, m l^2/3, in the quanser set): a record of
+positions and voltage cannot tell the torques from the inertias (scaling the inertias, the
+stiffness, the input gain, the friction and the total damping together leaves the motion
+unchanged). Fit it only with another of these held; the report flags the direction as not
+determined otherwise. Other keys:
+plant.parameters.NAME (any rig parameter), record.theta_offset, record.alpha_offset,
+record.theta_drift, record.alpha_drift (the record's, not written to calibrated.toml).
+"""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -193,6 +241,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     val = sub.add_parser("validate-model", help="check the MuJoCo rig against the paper's linear model")
     val.add_argument("--out", default="results", help="output folder (default: results)")
+    val.add_argument(
+        "--config", metavar="FILE.toml", help="check the true plant of this config (A, B against eq. 41) instead"
+    )
+    val.add_argument(
+        "--data", metavar="DATA.csv", help="print the config's baseline NRMSE on a record (as udesmc identify)"
+    )
+    val.add_argument("--units", default="rad", help="with --data: angle unit of the record, rad or deg")
+    val.add_argument("--columns", metavar="t=Time,...", help="with --data: map the record's headers")
     val.set_defaults(handler=_validate_model)
 
     mc = sub.add_parser("montecarlo", help="controllers over plants sampled from the 40 %% uncertainty set")
@@ -239,7 +295,36 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--quick", action="store_true", help="shorter runs, for CI")
     cmp_.add_argument("--out", default="results/compare", help="output folder (default: results/compare)")
     cmp_.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    cmp_.add_argument(
+        "--config", metavar="BASE.toml", help="base config the scenarios' settings apply to (e.g. a calibrated.toml)"
+    )
     cmp_.set_defaults(handler=_compare)
+
+    ide = sub.add_parser(
+        "identify",
+        help="calibrate the rig model to a measured record (docs/identification.md)",
+        description="Calibrate the rig model of a base config to a measured record (docs/identification.md).",
+        epilog=_IDENTIFY_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    ide.add_argument(
+        "data", nargs="?", metavar="DATA.csv", help="the record: t, voltage, theta, alpha [, theta_dot, alpha_dot]"
+    )
+    ide.add_argument("--config", metavar="BASE.toml", help="base config (default: the paper set, no uncertainty)")
+    ide.add_argument(
+        "--fit",
+        action="append",
+        metavar="KEY[=LOW:HIGH]",
+        help="a key to fit, as --set spells it (repeatable; default: the set below)",
+    )
+    ide.add_argument("--train", metavar="A:B", help="training span, s (default: the first half)")
+    ide.add_argument("--validate", metavar="C:D", help="validation span, s (default: the second half)")
+    ide.add_argument("--window", type=float, default=1.0, metavar="W", help="window length, s (default 1)")
+    ide.add_argument("--units", default="rad", help="angle unit of the record: rad (default) or deg")
+    ide.add_argument("--columns", metavar="t=Time,voltage=Vm,...", help="map the record's headers")
+    ide.add_argument("--demo", action="store_true", help="identify a synthetic lab record with known parameters")
+    ide.add_argument("--out", default="results/identify", help="output folder (default: results/identify)")
+    ide.set_defaults(handler=_identify)
     return parser
 
 

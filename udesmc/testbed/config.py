@@ -242,7 +242,7 @@ class TestbedConfig:
 
 SECTIONS = {f.name: f.type for f in dataclasses.fields(TestbedConfig)}
 #: fields that are tables of free keys, settable as section.table.KEY
-TABLES = {("plant", "uncertainty"), ("controller", "options")}
+TABLES = {("plant", "parameters"), ("plant", "uncertainty"), ("controller", "options")}
 
 
 def _section_class(name: str):

@@ -53,6 +53,7 @@ PLANT_DEFAULTS: Mapping[str, Any] = MappingProxyType(
     {
         "engine": "mujoco",
         "parameter_set": "paper",
+        "parameters": MappingProxyType({}),
         "uncertainty": SEC6_UNCERTAINTY,
         "timestep": SMC_DEFAULTS["sample_time"],
         "integrator": "RK4",
@@ -88,6 +89,11 @@ class PlantConfig:
     parameter_set : {"paper", "quanser"}
         The nominal parameters: ``"paper"`` (default, Sec. 6) or ``"quanser"``
         (docs/rig-parameters.md).
+    parameters : dict
+        Absolute values of any :class:`~udesmc.rig.parameters.RigParameters` fields of the
+        TRUE plant (``[plant.parameters]``, e.g. ``link_inertia = 0.0038``): the true plant
+        is the parameter set with these values, then scaled by ``uncertainty``; the nominal
+        design model stays the parameter set (docs/assumptions.md). Default: empty.
     uncertainty : dict
         Scale factors of the TRUE plant's parameters against the nominal design model.
         Default: the 40 % of Sec. 6 read as spring stiffness and link inertia +40 % (a
@@ -108,6 +114,7 @@ class PlantConfig:
 
     engine: str = PLANT_DEFAULTS["engine"]
     parameter_set: str = PLANT_DEFAULTS["parameter_set"]
+    parameters: dict = field(default_factory=lambda: dict(PLANT_DEFAULTS["parameters"]))
     uncertainty: dict = field(default_factory=lambda: dict(PLANT_DEFAULTS["uncertainty"]))
     computation_delay_samples: int = PLANT_DEFAULTS["computation_delay_samples"]
     model: ModelOptions = field(default_factory=lambda: ModelOptions(**{k: PLANT_DEFAULTS[k] for k in _MODEL_KEYS}))
@@ -151,6 +158,7 @@ class PlantConfig:
                 f"plant.uncertainty = {self.uncertainty!r} is not allowed; allowed: a table of parameter = scale factor"
             )
         names = [f.name for f in dataclasses.fields(RigParameters)]
+        checks.rig_parameters(self.parameters, names, self.parameter_set)
         for key, val in self.uncertainty.items():
             errors.choice("plant.uncertainty key", key, names)
             if isinstance(val, bool) or not isinstance(val, (int, float)):
@@ -158,6 +166,7 @@ class PlantConfig:
                     f"plant.uncertainty.{key} = {val!r} is not allowed; allowed: a number (a scale factor > 0)"
                 )
             errors.positive(f"plant.uncertainty.{key}", val)
+        checks.dcmotor_input_gain(self)
         checks.analytic_options(self)
 
     def __getattr__(self, name: str):
