@@ -268,6 +268,16 @@ class ModelFollowingSMC:
     def reset(self) -> None:
         self.engine.reset()
 
+    def external_estimate(self, mode: int) -> np.ndarray | None:
+        """Return the (N,) array through which an estimator's e_hat enters the law.
+
+        See :func:`udesmc.control.smc_kernel.use_external`; None for a subclass with its own step
+        (super-twisting, the implicit sign law), whose switching term is not the paper's.
+        """
+        if type(self).step is not ModelFollowingSMC.step:
+            return None
+        return smc_kernel.use_external(self.engine.smc.kernel_state, mode)
+
     def step(self, t: float, y: np.ndarray) -> np.ndarray:  # replaced per instance by the engine's step
         return self.engine.step(t, y)
 

@@ -15,6 +15,11 @@ Input of the law: v_in = [y | f | r] with y the controller's input (the
 state, or the measured state of the model-following form), f the ``extra``
 outputs of the previous sample's product fed back (the model-following form's
 reference-model state, ``nfb`` columns) and r the reference (``has_r``).
+
+An external estimate of the lumped uncertainty (an estimator of :mod:`udesmc.estimation`) enters
+through ``st.ext`` (N,) when ``st.ext_mode[0]`` is not ``EXT_NONE``: ``EXT_REPLACE`` puts -ext in
+place of the UDE's term (the law's own estimate; laws without one subtract it), ``EXT_ADD`` subtracts
+it as well. ``EXT_NONE`` (the default) never reads ``st.ext``: the law's numbers are unchanged.
 """
 
 from __future__ import annotations
@@ -40,6 +45,9 @@ GATE_STAR, P_INTEGRATE, P_RESET, P_BUMPLESS, INSIDE_PREV, FRESH, FALSE, TRUE = r
 #: entries of ``st.i`` (int64): the first step has run; every element was inside the layer at the last
 #: step; integrals restart at the next step somewhere; load v_in at the step; subtract a drift; steps taken
 STARTED, ALL_INSIDE_PREV, ANY_FRESH, LOAD, HAS_DRIFT, STEPS = range(6)
+#: values of ``st.ext_mode[0]`` (a setting that ``reset`` keeps): no external estimate of e; it replaces the
+#: UDE's term; it is added to the law's
+EXT_NONE, EXT_REPLACE, EXT_ADD = range(3)
 #: rows of ``sig``: the controller's signals in this order (branch as 0.0 / 1.0)
 SIGNAL_ROWS = ("sigma", "sigma_star", "u_eq", "u_n", "e_hat", "branch")
 
@@ -148,6 +156,7 @@ def step(st, t, y, decay, r, u_out, sig_out):
     if flags[HAS_DRIFT]:
         out[:, 2] -= f[DRIFT] / sb
     law, rho, eps = st.law, f[RHO], f[EPS]
+    ext_mode = st.ext_mode[0]
     x0, o = st.xi0, st.order
     if law == SIGN:
         u_n = -rho * np.sign(out[:, 1] * sb)
@@ -165,6 +174,10 @@ def step(st, t, y, decay, r, u_out, sig_out):
         if flags[ANY_FRESH]:
             restart(st, b[FRESH], b[FALSE], False)
         u_n = -out[:, 3]
+        if ext_mode == EXT_REPLACE:
+            u_n = -st.ext
+        elif ext_mode == EXT_ADD:
+            u_n = u_n - st.ext
         v[:, x0 : x0 + o] = out[:, 4 : 4 + o]
         inside = b[TRUE]
     else:  # proposed, eq. (31)-(32)
@@ -183,6 +196,10 @@ def step(st, t, y, decay, r, u_out, sig_out):
             if have_restart or have_bump:
                 restart(st, rmask if have_restart else b[FALSE], bump, have_bump)
         u_ude = -out[:, 3]
+        if ext_mode == EXT_REPLACE:
+            u_ude = -st.ext
+        elif ext_mode == EXT_ADD:
+            u_ude = u_ude - st.ext
         u_n = u_ude if all_inside else np.where(inside, u_ude, -rho * np.sign(gsb))
         if all_inside or st.all_integrate:
             v[:, x0 : x0 + o] = out[:, 4 : 4 + o]
@@ -191,6 +208,8 @@ def step(st, t, y, decay, r, u_out, sig_out):
             for c in range(o):
                 v[:, x0 + c] = np.where(hold, v[:, x0 + c], out[:, 4 + c])
         flags[ALL_INSIDE_PREV] = 1 if all_inside else 0
+    if (law == SIGN or law == SAT) and ext_mode != EXT_NONE:
+        u_n = u_n - st.ext  # no estimate of its own to replace: the external one is compensated
     u, sig = st.u, st.sig
     u[:] = out[:, 2] + u_n
     b[INSIDE_PREV] = inside
@@ -199,7 +218,11 @@ def step(st, t, y, decay, r, u_out, sig_out):
     sig[1] = out[:, 1]
     sig[2] = out[:, 2]
     sig[3] = u_n
-    if o:
+    if ext_mode == EXT_REPLACE or (ext_mode == EXT_ADD and not o):
+        sig[4] = st.ext  # the estimate the law applies
+    elif ext_mode == EXT_ADD:
+        sig[4] = out[:, 3] + st.ext
+    elif o:
         sig[4] = out[:, 3]
     sig[5] = ~inside
     flags[STEPS] += 1
@@ -211,9 +234,21 @@ def step(st, t, y, decay, r, u_out, sig_out):
 SMCState = jit.state(
     "SMCState",
     "law sat_reading sb n_in ny nfb has_r extra0 xi0 order any_modified all_gate_star all_integrate "
-    "v M out es f b i t0 dd cd_inv_t fb0 u sig",
+    "v M out es f b i t0 dd cd_inv_t fb0 u sig ext ext_mode",
     control=step,
 )
+
+
+def use_external(st, mode: int) -> np.ndarray:
+    """Set how an external estimate of e enters and return ``st.ext``.
+
+    ``mode`` is ``EXT_NONE``, ``EXT_REPLACE`` or ``EXT_ADD`` (the module docstring); ``st.ext`` is the
+    (N,) array the estimator writes its estimate into before each step.
+    """
+    if mode not in (EXT_NONE, EXT_REPLACE, EXT_ADD):
+        raise ValueError(f"external estimate mode = {mode!r} is not allowed; allowed: 0, 1, 2")
+    st.ext_mode[0] = mode
+    return st.ext
 
 
 def product_matrix(self):
@@ -300,6 +335,8 @@ def new_state(self):
         fb0=np.zeros((N, im.feedback)),
         u=np.zeros(N),
         sig=np.zeros((len(SIGNAL_ROWS), N)),
+        ext=np.zeros(N),
+        ext_mode=np.zeros(1, dtype=np.int64),
     )
     return st, cols
 
