@@ -38,6 +38,13 @@ Optional: a class attribute ``follows_reference_model = True`` says that the
 law makes y follow the reference model y_m (the built-in sliding-mode laws set
 it); reports then give RMS(y - y_m) for it. A user's class is built and stepped
 behind :mod:`udesmc.control.guard`, which checks its commands.
+
+With an estimator (``controller.estimator`` other than "measured",
+``docs/estimation.md``) ``y`` is the estimator's x_hat = [theta, alpha,
+theta', alpha'] instead of the sensors' output, and ``context.estimate``
+(:class:`Estimate`) holds the whole estimate of the current sample: x_hat,
+z_hat = [y, y', y'', y'''] and e_hat (the lumped uncertainty, V), refilled in
+place before every ``step``.
 """
 
 from __future__ import annotations
@@ -50,7 +57,7 @@ import numpy as np
 
 from udesmc.rig.parameters import RigParameters
 
-__all__ = ["Controller", "ControllerContext"]
+__all__ = ["Controller", "ControllerContext", "Estimate"]
 
 
 @runtime_checkable
@@ -78,6 +85,35 @@ class Controller(Protocol):
 
     def step(self, t: float, y: np.ndarray) -> np.ndarray:
         """Command (N,) at sample time ``t`` (s) from the measured output ``y`` (N, n)."""
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """What the estimator in front of a controller delivers (``controller.estimator``, ``docs/estimation.md``).
+
+    The arrays are the estimator's own buffers, refilled in place before every ``step``: read them
+    in ``step``, copy what you keep.
+
+    Attributes
+    ----------
+    name : str
+        "eso", "kalman" or "levant".
+    combine : str
+        How the built-in laws use e_hat ("replace", "feed", "both"); a user's class is fed x_hat
+        ("feed") and may use e_hat as it likes.
+    x_hat : numpy.ndarray
+        (N, 4) [theta, alpha, theta', alpha'] (also the ``y`` of ``step``).
+    z_hat : numpy.ndarray
+        (N, 4) [y, y', y'', y'''] in the nominal phase variables (eq. 46).
+    e_hat : numpy.ndarray or None
+        (N,) estimate of the lumped uncertainty, V (None for the differentiator, which has none).
+    """
+
+    name: str
+    combine: str
+    x_hat: np.ndarray
+    z_hat: np.ndarray
+    e_hat: np.ndarray | None
 
 
 @dataclass(frozen=True)
@@ -112,6 +148,8 @@ class ControllerContext:
     physics_timestep : float or None
         The plant's physics step, s (for information; the loop enforces that
         ``sample_time`` is a multiple of it).
+    estimate : Estimate or None
+        The estimator's output when ``controller.estimator`` is not "measured" (None otherwise).
     """
 
     batch: int
@@ -125,3 +163,4 @@ class ControllerContext:
     options: Mapping[str, Any] = field(default_factory=dict)
     run_settings: tuple[Mapping[str, Any], ...] = ()
     physics_timestep: float | None = None
+    estimate: Estimate | None = None
