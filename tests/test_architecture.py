@@ -30,6 +30,7 @@ LAYERS = {
     "udesmc.sensors": 2,
     "udesmc.control": 3,
     "udesmc.plants": 3,
+    "udesmc.estimation": 3.5,
     "udesmc.simulation": 4,
     "udesmc.testbed.config": 5,
     "udesmc.testbed.scenario": 5,

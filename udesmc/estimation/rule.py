@@ -1,0 +1,211 @@
+"""The design rule of the estimators (``docs/estimation.md``): the observer bandwidth from h, q and the law's gains.
+
+The ESO's bandwidth w_o trades two things against each other:
+
+* robustness: on the nominal plant the loop's eigenvalues are the law's and the observer's
+  (separation), at any w_o; on the true plant the lumped uncertainty e (the 40 % parameter
+  error and d) is cancelled through e_hat, and the slower the observer, the later: the loop's
+  slowest mode loses damping as w_o falls (``udesmc compare``'s linear check shows it);
+* noise: the quantisation error of the encoders, white with variance q^2/12 per encoder, reaches
+  the command through the observer and the law's gains, and its RMS above 20 Hz grows about as
+  w_o^4.5-w_o^8 (e_hat is the fourth derivative of y scaled by 1/b).
+
+The rule takes the fastest observer whose predicted quantisation noise in the command above
+20 Hz (:func:`udesmc.estimation.linear.noise_rms`, the exact sampled loop of the nominal plant,
+the ESO and the law's linear part) stays within ``NOISE_SHARE`` of the status rule's floor
+(0.1 V): w_o = max {w : noise_above_20Hz(w; h, q, law) <= NOISE_SHARE x 0.1 V}, capped at
+``MAX_WH`` / h. The differentiator's bound defaults to what the physics allows
+(:func:`levant_bound`); the Kalman filter's process noise to the uncertainty bound
+(:data:`DEFAULT_RATE_BOUND`).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+
+from udesmc import errors, metrics
+from udesmc.control.model_following import ModelFollowingController, design
+from udesmc.control.smc import ControllerConfig
+from udesmc.estimation import linear
+from udesmc.estimation.observer import eso_design, kalman_design
+from udesmc.rig import analytic
+from udesmc.rig.parameters import RigParameters
+from udesmc.signals import reference_model
+
+__all__ = [
+    "DEFAULT_RATE_BOUND",
+    "HF_CUTOFF_HZ",
+    "MAX_WH",
+    "NOISE_SHARE",
+    "eso_bandwidth",
+    "law_part",
+    "levant_bound",
+    "observer_noise",
+]
+
+#: share of the status rule's floor (0.1 V RMS above 20 Hz) the predicted quantisation noise may take
+NOISE_SHARE = 0.5
+#: the status rule's cutoff, Hz (udesmc.testbed.scenario.HF_CUTOFF_HZ)
+HF_CUTOFF_HZ = 20.0
+#: largest w_o h: the observer's poles exp(-w_o h) stay above exp(-1) (the cap of noise-free sensors)
+MAX_WH = 1.0
+#: the Kalman filter's bound on |d'|, V/s: super-twisting's default L (docs/assumptions.md), the same
+#: uncertainty bound: 2 V/s of the disturbance 2 sin t and the parameter error's share
+DEFAULT_RATE_BOUND = 20.0
+#: laws with a UDE, and the combination modes that take the law's UDE
+UDE_LAWS = ("ude1", "ude2", "proposed")
+
+
+def _smc_matrix(nominal: RigParameters, law: str, k, tau, rho, eps, h, poles, design_model) -> tuple:
+    """(M, order, s b) of the model-following law's one product (v = [x, z_m, r, d, xi])."""
+    d = design(nominal, poles, design_model, *reference_model("unity_dc"))
+    eps = eps if eps > 0 else rho * 1e-3 * d.sb * d.sb  # model_following.resolved_eps
+    cfg = ControllerConfig(law=law, k=k, tau=tau, eps=eps, rho=rho, sample_time=h)
+    engine = ModelFollowingController(cfg, d.A, d.B, d.s, d.T, d.A_m, d.B_m, lambda t: 0.0)
+    st = engine.smc.kernel_state
+    return st.M[0], st.order, st.sb, eps
+
+
+def law_part(
+    nominal: RigParameters,
+    law: str,
+    combine: str,
+    h: float,
+    k: float = 5.0,
+    tau: float = 1e-3,
+    rho: float = 5.0,
+    eps: float = 0.0,
+    poles=(-10.0, -10.0, -10.0),
+    design_model: str = "physical",
+) -> linear.LawLinearPart:
+    """Return the sampled linear part of a paper law inside its layer, on x_hat (z_m = r = 0).
+
+    ``combine`` "replace": u = u_eq(x_hat) - e_hat (the UDE's term replaced; sign and sat: u_eq
+    compensated by e_hat, the switching left out); "feed": u_eq + the law's own continuous part (the
+    UDE's integrator chain as the kernel discretises it; sat's layer gain rho s b/eps; sign: none);
+    "both": feed, and e_hat subtracted.
+    """
+    errors.choice("combine", combine, ("replace", "feed", "both"))
+    M, o, sb, eps_r = _smc_matrix(nominal, law, k, tau, rho, eps, h, poles, design_model)
+    ix, ixi = slice(0, 4), slice(10, 10 + o)
+    u_eq = M[ix, 2]
+    c_e = 0.0 if combine == "feed" else 1.0
+    if combine == "replace" or law == "sign":
+        return linear.static_law(u_eq, c_e)
+    if law == "sat":
+        return linear.static_law(u_eq - (rho * sb / eps_r) * M[ix, 0], c_e)  # -rho sat(sigma s b/eps)
+    return linear.LawLinearPart(
+        F=np.ascontiguousarray(M[ixi, 4 : 4 + o].T),
+        G=np.ascontiguousarray(M[ix, 4 : 4 + o].T),
+        H=-M[ixi, 3],
+        D=u_eq - M[ix, 3],
+        c_e=c_e,
+    )
+
+
+def observer_noise(design_, select, nominal: RigParameters, law_lin, h: float, resolution: float, delay: int = 0):
+    """Predict the RMS of u (V, ``total`` and ``above`` 20 Hz) from white quantisation noise q^2/12 per encoder.
+
+    The loop is closed through the nominal plant. Also ``per_count_above`` (V RMS above 20 Hz per count RMS
+    of noise) and the loop's largest eigenvalue ``eig``.
+    """
+    A, B = analytic.theta_alpha_model(nominal)
+    Acl, Bn, cu, du = linear.closed_loop(A, B[:, 0], h, design_, select, law_lin, delay)
+    lam = linear.largest_eigenvalue(Acl, h)
+    n = linear.noise_rms(Acl, Bn, cu, du, h, resolution**2 / 12.0, HF_CUTOFF_HZ)
+    per_count = math.sqrt(12.0) * n["above"]  # the same loop for noise of one count RMS (variance q^2)
+    return {**n, "per_count_above": per_count, "eig": lam}
+
+
+def select_matrix(kind: str) -> np.ndarray:
+    """Return the estimator's measurement from [theta, alpha]: y = theta + alpha (ESO, levant), or both."""
+    return np.array([[1.0], [1.0]]) if kind in ("eso", "levant") else np.eye(2)
+
+
+@functools.lru_cache(maxsize=256)
+def _eso_bandwidth(nominal, law, combine, h, resolution, k, tau, rho, eps, poles, design_model, delay, budget, order):
+    law_lin = law_part(nominal, law, combine, h, k, tau, rho, eps, poles, design_model)
+    Az, Bz = analytic.phase_variable_model(nominal, variant=design_model)
+    T = analytic.phase_variable_transform(nominal)
+    top = MAX_WH / h
+    sel = select_matrix("eso")
+
+    def noise(w):
+        n = observer_noise(eso_design(Az, Bz[:, 0], T, h, w, order), sel, nominal, law_lin, h, resolution, delay)
+        return n["above"]
+
+    grid = np.geomspace(5.0, top, 48)
+    ok = [w for w in grid if noise(w) <= budget]
+    if not ok:
+        raise errors.ConfigError(
+            f"no ESO bandwidth between 5 and {top:g} rad/s keeps the predicted quantisation noise below "
+            f"{budget:g} V above {HF_CUTOFF_HZ:g} Hz (h = {h:g} s, q = {resolution:.4g} rad); allowed: set "
+            "controller.observer_bandwidth"
+        )
+    lo = max(ok)
+    if lo >= top:
+        return float(top)
+    hi = grid[np.searchsorted(grid, lo) + 1]
+    for _ in range(30):  # bisection to 1e-9 relative on the last crossing
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if noise(mid) <= budget else (lo, mid)
+    return float(lo)
+
+
+def eso_bandwidth(
+    nominal: RigParameters,
+    h: float,
+    resolution: float,
+    law: str = "proposed",
+    combine: str = "replace",
+    k: float = 5.0,
+    tau: float = 1e-3,
+    rho: float = 5.0,
+    eps: float = 0.0,
+    poles=(-10.0, -10.0, -10.0),
+    design_model: str = "physical",
+    delay: int = 0,
+    share: float = NOISE_SHARE,
+    order: int = 1,
+) -> float:
+    """Return the ESO's bandwidth w_o (rad/s) of the rule (module docstring) for this law, h and q."""
+    errors.positive("sample_time", h)
+    errors.positive("encoder resolution", resolution)
+    law = law if law in ("sign", "sat", *UDE_LAWS) else "proposed"  # baselines and plugins: the paper law's gains
+    budget = share * metrics.StatusRule().hf_rms_floor_volts
+    return _eso_bandwidth(
+        nominal,
+        law,
+        combine,
+        float(h),
+        float(resolution),
+        float(k),
+        float(tau),
+        float(rho),
+        float(eps),
+        tuple(float(p) for p in poles),
+        design_model,
+        int(delay),
+        float(budget),
+        int(order),
+    )
+
+
+def levant_bound(nominal: RigParameters, voltage_limit: float, disturbance: float, uncertainty: float = 0.4) -> float:
+    """Return L (rad/s^4), a bound on the fourth derivative of y, |a.z + b (V + e)|.
+
+    The input path (1 + u) b (V_max + |d|max), with u the uncertainty bound (b may be 40 % larger); the
+    model's own terms are left to the margin of that factor.
+    """
+    _, Bz = analytic.phase_variable_model(nominal)
+    v = voltage_limit if voltage_limit > 0 else 10.0
+    return float((1.0 + uncertainty) * Bz[3, 0] * (v + abs(disturbance)))
+
+
+def kalman_for(nominal: RigParameters, h: float, resolution: float, rate_bound: float, order: int = 2):
+    """Return the Kalman design of ``nominal`` (:func:`udesmc.estimation.observer.kalman_design`)."""
+    A, B = analytic.theta_alpha_model(nominal)
+    return kalman_design(A, B[:, 0], analytic.phase_variable_transform(nominal), h, resolution, rate_bound, order)

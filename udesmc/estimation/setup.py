@@ -1,0 +1,196 @@
+"""Build a controller behind its estimator from the ``[controller]`` settings of a batch of runs.
+
+:class:`EstimatorSettings` gathers what an estimator needs besides the law: its name and
+combination mode, the per-run bandwidths (0: the design rule of :mod:`udesmc.estimation.rule`) and
+Kalman rate bounds, the encoder resolution it is designed for, the amplifier limit and the
+computation delay that turn the command into the applied voltage. :func:`wrap` builds the law with
+a context that carries the estimate and returns the :class:`~udesmc.estimation.estimated.EstimatedController`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from udesmc import errors
+from udesmc.control.protocol import ControllerContext, Estimate
+from udesmc.control.smc_kernel import EXT_ADD, EXT_REPLACE
+from udesmc.estimation import COMBINES, ESTIMATORS, WITH_E, levant, observer, rule
+from udesmc.estimation.estimated import EstimatedController
+from udesmc.rig import analytic
+
+__all__ = ["DEFAULT_RESOLUTION", "EstimatorSettings", "resolved", "wrap"]
+
+#: the disturbance model of each estimator when controller.disturbance_order = 0: the ESO of the issue has z and e
+#: as its states; the Kalman filter models d' as well (docs/estimation.md: a constant-e model leaves an error
+#: e'/w_e that the law's low stiffness turns into tracking error)
+DEFAULT_ORDER = {"eso": 1, "kalman": 2, "levant": 1}
+#: the encoder resolution an estimator is designed for when the scenario's sensors are ideal: the rig's
+#: 4096-count encoders (the design does not change with the simulated world)
+DEFAULT_RESOLUTION = 2 * math.pi / 4096
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """The estimator of a batch (``controller.estimator`` and its knobs; docs/estimation.md).
+
+    name : one of ``ESTIMATORS``.
+    combine : one of ``COMBINES`` ("auto": "replace" for an estimator with e_hat in front of a
+        law that takes it, else "feed").
+    bandwidths : per run, rad/s (0: the rule): the ESO's poles at -w; the differentiator's
+        L = q w^4 (0: :func:`udesmc.estimation.rule.levant_bound`).
+    rate_bounds : per run, V/s (0: ``rule.DEFAULT_RATE_BOUND``): the Kalman filter's bound on |d'|.
+    resolution : rad, the encoder resolution q the estimator is designed for (noise q^2/12).
+    order : the disturbance model (1: e constant; 2: e' constant; 0: the estimator's default,
+        ``DEFAULT_ORDER``).
+    voltage_limit : V (0: none); delay : samples, the computation delay of the loop.
+    disturbance : V, the bound on the matched disturbance used by the differentiator's default L.
+    """
+
+    name: str = "measured"
+    combine: str = "auto"
+    bandwidths: tuple = (0.0,)
+    rate_bounds: tuple = (0.0,)
+    order: int = 0
+    resolution: float = DEFAULT_RESOLUTION
+    voltage_limit: float = 10.0
+    delay: int = 0
+    disturbance: float = 2.0
+
+    def __post_init__(self):  # noqa: D105
+        errors.choice("controller.estimator", self.name, ESTIMATORS)
+        errors.choice("controller.estimator_combine", self.combine, COMBINES)
+        for w in self.bandwidths:
+            errors.positive("controller.observer_bandwidth", w, allow_zero=True)
+        for r in self.rate_bounds:
+            errors.positive("controller.disturbance_rate_bound", r, allow_zero=True)
+        errors.positive("encoder resolution", self.resolution)
+        if self.order not in (0, 1, 2):
+            raise errors.ConfigError(f"controller.disturbance_order = {self.order!r} is not allowed; allowed: 0, 1, 2")
+        if self.name == "levant" and self.combine in ("replace", "both"):
+            raise errors.ConfigError(
+                f"controller.estimator_combine = {self.combine!r} is not allowed with controller.estimator = "
+                "'levant' (the differentiator has no estimate of e); allowed: 'auto', 'feed'"
+            )
+
+
+def _per_run(values, batch: int, name: str) -> np.ndarray:
+    v = np.asarray(values, dtype=float).reshape(-1)
+    if v.size not in (1, batch):
+        raise errors.ConfigError(f"{name} has {v.size} values; allowed: 1 or {batch} (the batch)")
+    return np.broadcast_to(v, (batch,)).copy()
+
+
+def _law_settings(ctx: ControllerContext) -> dict:
+    run = dict(ctx.run_settings[0]) if ctx.run_settings else {}
+    return {
+        "law": str(run.get("law", "proposed")),
+        "k": float(run.get("k", 5.0)),
+        "tau": float(run.get("tau", 1e-3)),
+        "rho": float(run.get("rho", 5.0)),
+        "eps": float(run.get("eps", 0.0)),
+        "poles": tuple(float(p) for p in run.get("sliding_poles", (-10.0, -10.0, -10.0))),
+        "design_model": str(run.get("design_model", "physical")),
+    }
+
+
+def resolved(settings: EstimatorSettings, ctx: ControllerContext, combine: str) -> dict:
+    """Return the numbers the estimator runs with.
+
+    Per run: ``bandwidths`` (the rule applied), ``lipschitz`` (levant), ``rate_bounds`` (kalman); and the
+    disturbance model ``order`` and the ``resolution``.
+    """
+    N = ctx.batch
+    law = _law_settings(ctx)
+    w = _per_run(settings.bandwidths, N, "controller.observer_bandwidth")
+    order = settings.order or DEFAULT_ORDER.get(settings.name, 1)
+    out = {"name": settings.name, "combine": combine, "resolution": settings.resolution, "order": order}
+    if settings.name == "eso":
+        rule_combine = combine if combine != "auto" else "replace"
+        if np.any(w == 0):
+            w0 = rule.eso_bandwidth(
+                ctx.nominal,
+                ctx.sample_time,
+                settings.resolution,
+                law["law"],
+                rule_combine,
+                law["k"],
+                law["tau"],
+                law["rho"],
+                law["eps"],
+                law["poles"],
+                law["design_model"],
+                settings.delay,
+                order=order,
+            )
+            w = np.where(w == 0, w0, w)
+        out["bandwidths"] = w.tolist()
+    elif settings.name == "levant":
+        bound = rule.levant_bound(ctx.nominal, settings.voltage_limit, settings.disturbance)
+        L = np.where(w == 0, bound, levant.lipschitz_from_bandwidth(w, settings.resolution))
+        out["lipschitz"] = L.tolist()
+        out["bandwidths"] = ((L / settings.resolution) ** 0.25).tolist()
+    else:
+        r = _per_run(settings.rate_bounds, N, "controller.disturbance_rate_bound")
+        out["rate_bounds"] = np.where(r == 0, rule.DEFAULT_RATE_BOUND, r).tolist()
+    return out
+
+
+def wrap(settings: EstimatorSettings, ctx: ControllerContext, build_inner: Callable[[ControllerContext], object]):
+    """Return the controller ``build_inner(context)`` behind the estimator of ``settings``.
+
+    For "measured" it is the bare controller.
+    """
+    if settings.name == "measured":
+        return build_inner(ctx)
+    if ctx.nominal is None:
+        raise errors.ConfigError(
+            f"controller.estimator = {settings.name!r} needs the rig's model; allowed: a rig scenario, "
+            "or controller.estimator = 'measured'"
+        )
+    N, h = ctx.batch, ctx.sample_time
+    law = _law_settings(ctx)
+    nominal = ctx.nominal
+    T = analytic.phase_variable_transform(nominal)
+    info = resolved(settings, ctx, settings.combine)
+    if settings.name == "levant":
+        st = levant.new_levant_state(info["lipschitz"], T, h, N)
+        kernels = (levant.differentiate, levant._no_prediction, levant.reset_levant)  # noqa: SLF001
+    else:
+        if settings.name == "eso":
+            Az, Bz = analytic.phase_variable_model(nominal, variant=law["design_model"])
+            order = info["order"]
+            designs = [observer.eso_design(Az, Bz[:, 0], T, h, w, order) for w in dict.fromkeys(info["bandwidths"])]
+            by_w = dict(zip(dict.fromkeys(info["bandwidths"]), designs, strict=True))
+            designs = [by_w[w] for w in info["bandwidths"]]
+        else:
+            by_r = {
+                r: rule.kalman_for(nominal, h, settings.resolution, r, info["order"])
+                for r in dict.fromkeys(info["rate_bounds"])
+            }
+            designs = [by_r[r] for r in info["rate_bounds"]]
+        sel = np.zeros((4, 1 if settings.name == "eso" else 2))
+        sel[:2] = rule.select_matrix(settings.name)
+        st = observer.new_observer_state(designs, sel, N, settings.voltage_limit, settings.delay)
+        kernels = (observer.observe, observer.predict, observer.reset_observer)
+    has_e = settings.name in WITH_E
+    estimate = Estimate(settings.name, "feed", st.xhat, st.zhat, st.ehat if has_e else None)
+    inner = build_inner(dataclasses.replace(ctx, estimate=estimate))
+    combine = settings.combine
+    takes = callable(getattr(inner, "external_estimate", None))
+    if combine == "auto":
+        combine = "replace" if has_e and takes and inner.external_estimate(0) is not None else "feed"
+    if combine in ("replace", "both"):
+        ext = inner.external_estimate(EXT_REPLACE if combine == "replace" else EXT_ADD) if takes else None
+        if ext is None:
+            raise errors.ConfigError(
+                f"controller.estimator_combine = {combine!r} is not allowed with controller.law = "
+                f"{law['law']!r} (it has no estimate of e to replace); allowed: 'auto', 'feed'"
+            )
+        st = st._replace(ehat=ext)
+    info["combine"] = combine
+    return EstimatedController(inner, st, kernels, has_e, info)
