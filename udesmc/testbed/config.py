@@ -137,6 +137,19 @@ class ControllerSettings:
         2.4 rad/s, and below the link mode, 25 rad/s).
     sample_time : controller sample time, s (default 1e-4: tau/10 at 1 ms).
     design_model : "physical" (input gain 17622) or "printed" (eq. 47 as printed).
+    estimator : what the law receives (docs/estimation.md): "measured" (default: the
+        sensors' output), "eso" (extended state observer on y), "kalman" (steady-state
+        Kalman filter on both encoders) or "levant" (Levant's differentiator of y).
+    estimator_combine : how a built-in law uses the estimator's e_hat: "auto" (default:
+        "replace" where the estimator has one and the law takes it, else "feed"),
+        "replace" (in place of the UDE's term), "feed" (x_hat only), "both".
+    observer_bandwidth : rad/s; 0 (default) means the design rule of
+        udesmc.estimation.rule (the ESO's poles at -w; the differentiator's L = q w^4).
+    disturbance_rate_bound : the Kalman filter's bound on the rate of its last disturbance
+        state (|d''| in V/s^2 for disturbance_order 2, |d'| in V/s for 1); 0 (default) means 20.
+    disturbance_order : the estimator's model of the lumped uncertainty: 1 (constant, e' = 0),
+        2 (ramp, e'' = 0); 0 (default) means the estimator's own: 1 for "eso" (its states are
+        z and e), 2 for "kalman" (docs/estimation.md: why).
     """
 
     law: str = "proposed"
@@ -151,6 +164,11 @@ class ControllerSettings:
     sliding_poles: tuple = (-10.0, -10.0, -10.0)
     sample_time: float = 1e-4
     design_model: str = "physical"
+    estimator: str = "measured"
+    estimator_combine: str = "auto"
+    observer_bandwidth: float = 0.0
+    disturbance_rate_bound: float = 0.0
+    disturbance_order: int = 0
     options: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -167,6 +185,16 @@ class ControllerSettings:
         errors.choice("controller.gate_variable", self.gate_variable, GATE_VARIABLES)
         errors.choice("controller.integrator_policy", self.integrator_policy, INTEGRATOR_POLICIES)
         errors.choice("controller.design_model", self.design_model, ("physical", "printed"))
+        from udesmc.estimation import COMBINES, ESTIMATORS
+
+        errors.choice("controller.estimator", self.estimator, ESTIMATORS)
+        errors.choice("controller.estimator_combine", self.estimator_combine, COMBINES)
+        errors.positive("controller.observer_bandwidth", self.observer_bandwidth, allow_zero=True)
+        errors.positive("controller.disturbance_rate_bound", self.disturbance_rate_bound, allow_zero=True)
+        if self.disturbance_order not in (0, 1, 2):
+            raise errors.ConfigError(
+                f"controller.disturbance_order = {self.disturbance_order!r} is not allowed; allowed: 0, 1, 2"
+            )
         errors.positive("controller.eps", self.eps, allow_zero=True)
         if len(self.sliding_poles) != 3:
             raise errors.ConfigError(
