@@ -21,6 +21,7 @@ from udesmc.control import model_following
 from udesmc.control.guard import build_controller
 from udesmc.control.model_following import TAU_LAYER, Design
 from udesmc.control.protocol import ControllerContext
+from udesmc.estimation.setup import DEFAULT_RESOLUTION, EstimatorSettings, wrap
 from udesmc.plants.rig import AnalyticRig, MujocoRig
 from udesmc.rig import analytic
 from udesmc.rig.builder import ModelOptions
@@ -63,6 +64,8 @@ PER_RUN = {
     ("controller", "gate_variable"),
     ("controller", "integrator_policy"),
     ("controller", "ude_order"),
+    ("controller", "observer_bandwidth"),
+    ("controller", "disturbance_rate_bound"),
 }
 
 
@@ -184,6 +187,27 @@ def controller_context(configs: list[TestbedConfig], reference) -> ControllerCon
     )
 
 
+def estimator_settings(configs: list[TestbedConfig]) -> EstimatorSettings:
+    """The estimator of a batch (``controller.estimator`` and its knobs): designed for the scenario's encoder
+    resolution and noise (q_eff^2/12 = q^2/12 + noise_std^2; the rig's 4096 counts when the encoders are ideal),
+    its amplifier limit and computation delay.
+    """
+    cfg = configs[0]
+    c, s = cfg.controller, cfg.sensors
+    q = 2 * np.pi / s.encoder_counts if s.encoder_counts else DEFAULT_RESOLUTION
+    return EstimatorSettings(
+        name=c.estimator,
+        combine=c.estimator_combine,
+        bandwidths=tuple(x.controller.observer_bandwidth for x in configs),
+        rate_bounds=tuple(x.controller.disturbance_rate_bound for x in configs),
+        order=c.disturbance_order,
+        resolution=float(np.sqrt(q * q + 12.0 * s.noise_std_rad**2)),
+        voltage_limit=cfg.plant.voltage_limit,
+        delay=cfg.plant.computation_delay_samples,
+        disturbance=abs(cfg.disturbance.amplitude),
+    )
+
+
 def build(
     configs: list[TestbedConfig], engine: str | None = None, stepping: str = "auto", base_dir: str | Path | None = None
 ) -> Assembly:
@@ -208,8 +232,13 @@ def build(
         )
     options = model_options(cfg)  # checked for every engine, used by MuJoCo
     r, reference = _reference(cfg, N)
-    # a user's class is built behind udesmc.control.guard (checked commands, its exceptions exit 4)
-    controller = build_controller(c.law, controller_context(configs, reference), base_dir)
+    # a user's class is built behind udesmc.control.guard (checked commands, its exceptions exit 4), and the
+    # law behind its estimator (controller.estimator; "measured": the law itself)
+    controller = wrap(
+        estimator_settings(configs),
+        controller_context(configs, reference),
+        lambda ctx: build_controller(c.law, ctx, base_dir),
+    )
     true = [true_parameters(x) for x in configs]
     engine = engine or cfg.plant.engine
     if engine != cfg.plant.engine:  # the plant's checks for this engine (the analytic one rejects MuJoCo-only options)
