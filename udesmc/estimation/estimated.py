@@ -82,6 +82,9 @@ class EstimatedController:
         self.follows_reference_model = bool(getattr(inner, "follows_reference_model", False))
         self._names = ESTIMATE_SIGNALS if self.has_e else ESTIMATE_SIGNALS[:4]
         self._signals = {}
+        #: the observer design of each run (:class:`~udesmc.estimation.observer.ObserverDesign`; None for the
+        #: differentiator), for the linear check
+        self.designs = None
 
     # ------------------------------------------------------------------ protocol
     @property

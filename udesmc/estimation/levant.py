@@ -30,6 +30,8 @@ differentiator's homogeneous dynamics at the noise level q is then 1/w (:mod:`ud
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from udesmc import errors, jit
@@ -45,10 +47,23 @@ def lipschitz_from_bandwidth(bandwidth, resolution: float):
     return resolution * np.asarray(bandwidth, dtype=float) ** 4
 
 
-@jit.kernel
-def _pow_sign(x, p):
-    """|x|^p sgn(x), elementwise."""
-    return np.abs(x) ** p * np.sign(x)
+def _pow_sign_compiled(x, p, out):
+    for i in range(x.shape[0]):
+        v = x[i]
+        out[i] = math.pow(abs(v), p) * (1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0))
+    return out
+
+
+@jit.kernel(compiled=_pow_sign_compiled)
+def _pow_sign(x, p, out):
+    """Write |x|^p sgn(x) elementwise into ``out`` and return it.
+
+    C's pow in both paths: numpy's array power rounds differently from it in about 5 % of the values, so
+    the compiled loop would not give the same numbers.
+    """
+    for i, v in enumerate(x.tolist()):
+        out[i] = math.pow(abs(v), p) * (1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0))
+    return out
 
 
 @jit.kernel
@@ -67,9 +82,10 @@ def differentiate(st, y):
     st.zhat[:] = z
     st.xhat[:] = z @ st.to_x
     z0, z1, z2, z3 = z[:, 0].copy(), z[:, 1].copy(), z[:, 2].copy(), z[:, 3].copy()
-    v0 = -g[3] * _pow_sign(z0 - f[:, 0], 0.75) + z1
-    v1 = -g[2] * _pow_sign(z1 - v0, 2.0 / 3.0) + z2
-    v2 = -g[1] * _pow_sign(z2 - v1, 0.5) + z3
+    p, buf = st.powers, st.buf
+    v0 = -g[3] * _pow_sign(z0 - f[:, 0], p[0], buf) + z1
+    v1 = -g[2] * _pow_sign(z1 - v0, p[1], buf) + z2
+    v2 = -g[1] * _pow_sign(z2 - v1, p[2], buf) + z3
     w3 = -g[0] * np.sign(z3 - v2)
     z[:, 0] = z0 + tau * v0 + (tau * tau / 2.0) * z2 + (tau * tau * tau / 6.0) * z3
     z[:, 1] = z1 + tau * v1 + (tau * tau / 2.0) * z3
@@ -84,7 +100,10 @@ def _no_prediction(st, u):
 
 #: the differentiator's kernel state: ``gains`` (4, N) = [l0 L, l1 L^(1/2), l2 L^(1/3), l3 L^(1/4)] per element
 LevantState = jit.state(
-    "LevantState", "select to_x tau gains z zhat xhat ehat count", estimate=differentiate, predict=_no_prediction
+    "LevantState",
+    "select to_x tau gains powers z zhat xhat ehat buf count",
+    estimate=differentiate,
+    predict=_no_prediction,
 )
 
 
@@ -103,10 +122,12 @@ def new_levant_state(lipschitz, T, h: float, batch: int) -> LevantState:
         to_x=np.ascontiguousarray(np.linalg.inv(np.asarray(T, dtype=float)).T),
         tau=float(h),
         gains=np.ascontiguousarray(gains),
+        powers=np.array([3.0 / 4.0, 2.0 / 3.0, 1.0 / 2.0]),
         z=np.zeros((batch, 4)),
         zhat=np.zeros((batch, 4)),
         xhat=np.zeros((batch, 4)),
         ehat=np.zeros(batch),
+        buf=np.zeros(batch),
         count=np.zeros(1, dtype=np.int64),
     )
 

@@ -60,13 +60,46 @@ UDE_LAWS = ("ude1", "ude2", "proposed")
 
 
 def _smc_matrix(nominal: RigParameters, law: str, k, tau, rho, eps, h, poles, design_model) -> tuple:
-    """(M, order, s b) of the model-following law's one product (v = [x, z_m, r, d, xi])."""
+    """(M, order, s b, eps) of the model-following law's one product (v = [x, z_m, r, d, xi])."""
     d = design(nominal, poles, design_model, *reference_model("unity_dc"))
     eps = eps if eps > 0 else rho * 1e-3 * d.sb * d.sb  # model_following.resolved_eps
     cfg = ControllerConfig(law=law, k=k, tau=tau, eps=eps, rho=rho, sample_time=h)
     engine = ModelFollowingController(cfg, d.A, d.B, d.s, d.T, d.A_m, d.B_m, lambda t: 0.0)
     st = engine.smc.kernel_state
     return st.M[0], st.order, st.sb, eps
+
+
+def law_part_from_matrix(M, order: int, sb: float, law: str, combine: str, rho: float, eps: float):
+    """Return the sampled linear part of a paper law inside its layer from its product matrix ``M``.
+
+    ``M`` is the model-following law's one product (v = [x (4), z_m (4), r, d, xi (order)] ->
+    [sigma, sigma*, u_eq, e_lin, xi_next, z_m next], :func:`udesmc.control.smc_kernel.product_matrix`); the
+    exogenous input is w = [z_m, r] (the modified surface's d is 0 from rest). ``combine`` "replace":
+    u = u_eq(x_hat) - e_hat (the UDE's term replaced); "feed": u_eq + the law's own continuous part (the
+    UDE's integrator chain as the kernel discretises it); "both": feed, and e_hat subtracted. Sat keeps its
+    layer gain rho s b/eps in every mode (e_hat subtracted unless "feed"), sign its relay (left out here).
+    """
+    errors.choice("combine", combine, ("replace", "feed", "both"))
+    ix, iw, ixi = slice(0, 4), slice(4, 9), slice(10, 10 + order)
+    c_e = 0.0 if combine == "feed" else 1.0
+    sig = {"H_s": np.zeros(0), "D_s": M[ix, 0].copy(), "D_sw": M[iw, 0].copy()}
+    static = {"F": np.zeros((0, 0)), "G": np.zeros((0, 4)), "H": np.zeros(0), "G_w": np.zeros((0, 5))}
+    if law == "sat":  # -rho sat(sigma s b/eps), its linear zone: kept in every mode (no UDE to replace)
+        g = rho * sb / eps
+        return linear.LawLinearPart(D=M[ix, 2] - g * M[ix, 0], D_w=M[iw, 2] - g * M[iw, 0], c_e=c_e, **static, **sig)
+    if combine == "replace" or not order:  # the UDE's term replaced by e_hat; sign: its relay left out
+        return linear.LawLinearPart(D=M[ix, 2].copy(), D_w=M[iw, 2].copy(), c_e=c_e, **static, **sig)
+    sig["H_s"] = M[ixi, 0].copy()
+    return linear.LawLinearPart(
+        F=np.ascontiguousarray(M[ixi, 4 : 4 + order].T),
+        G=np.ascontiguousarray(M[ix, 4 : 4 + order].T),
+        H=-M[ixi, 3],
+        D=M[ix, 2] - M[ix, 3],
+        c_e=c_e,
+        G_w=np.ascontiguousarray(M[iw, 4 : 4 + order].T),
+        D_w=M[iw, 2] - M[iw, 3],
+        **sig,
+    )
 
 
 def law_part(
@@ -81,41 +114,21 @@ def law_part(
     poles=(-10.0, -10.0, -10.0),
     design_model: str = "physical",
 ) -> linear.LawLinearPart:
-    """Return the sampled linear part of a paper law inside its layer, on x_hat (z_m = r = 0).
-
-    ``combine`` "replace": u = u_eq(x_hat) - e_hat (the UDE's term replaced; sign and sat: u_eq
-    compensated by e_hat, the switching left out); "feed": u_eq + the law's own continuous part (the
-    UDE's integrator chain as the kernel discretises it; sat's layer gain rho s b/eps; sign: none);
-    "both": feed, and e_hat subtracted.
-    """
-    errors.choice("combine", combine, ("replace", "feed", "both"))
+    """Return the sampled linear part of a paper law inside its layer (:func:`law_part_from_matrix`)."""
     M, o, sb, eps_r = _smc_matrix(nominal, law, k, tau, rho, eps, h, poles, design_model)
-    ix, ixi = slice(0, 4), slice(10, 10 + o)
-    u_eq = M[ix, 2]
-    c_e = 0.0 if combine == "feed" else 1.0
-    if combine == "replace" or law == "sign":
-        return linear.static_law(u_eq, c_e)
-    if law == "sat":
-        return linear.static_law(u_eq - (rho * sb / eps_r) * M[ix, 0], c_e)  # -rho sat(sigma s b/eps)
-    return linear.LawLinearPart(
-        F=np.ascontiguousarray(M[ixi, 4 : 4 + o].T),
-        G=np.ascontiguousarray(M[ix, 4 : 4 + o].T),
-        H=-M[ixi, 3],
-        D=u_eq - M[ix, 3],
-        c_e=c_e,
-    )
+    return law_part_from_matrix(M, o, sb, law, combine, rho, eps_r)
 
 
-def observer_noise(design_, select, nominal: RigParameters, law_lin, h: float, resolution: float, delay: int = 0):
+def observer_noise(design_, select, plant: RigParameters, law_lin, h: float, resolution: float, delay: int = 0):
     """Predict the RMS of u (V, ``total`` and ``above`` 20 Hz) from white quantisation noise q^2/12 per encoder.
 
-    The loop is closed through the nominal plant. Also ``per_count_above`` (V RMS above 20 Hz per count RMS
-    of noise) and the loop's largest eigenvalue ``eig``.
+    The loop is closed through the ``plant``. Also ``per_count_above`` (V RMS above 20 Hz per count RMS of
+    noise) and the loop's largest eigenvalue ``eig``.
     """
-    A, B = analytic.theta_alpha_model(nominal)
-    Acl, Bn, cu, du = linear.closed_loop(A, B[:, 0], h, design_, select, law_lin, delay)
-    lam = linear.largest_eigenvalue(Acl, h)
-    n = linear.noise_rms(Acl, Bn, cu, du, h, resolution**2 / 12.0, HF_CUTOFF_HZ)
+    A, B = analytic.theta_alpha_model(plant)
+    loop = linear.closed_loop(A, B[:, 0], h, design_, select, law_lin, delay)
+    lam = linear.largest_eigenvalue(loop.A, h)
+    n = linear.noise_rms(loop, h, resolution**2 / 12.0, HF_CUTOFF_HZ)
     per_count = math.sqrt(12.0) * n["above"]  # the same loop for noise of one count RMS (variance q^2)
     return {**n, "per_count_above": per_count, "eig": lam}
 

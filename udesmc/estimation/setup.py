@@ -110,14 +110,14 @@ def resolved(settings: EstimatorSettings, ctx: ControllerContext, combine: str) 
     order = settings.order or DEFAULT_ORDER.get(settings.name, 1)
     out = {"name": settings.name, "combine": combine, "resolution": settings.resolution, "order": order}
     if settings.name == "eso":
-        rule_combine = combine if combine != "auto" else "replace"
-        if np.any(w == 0):
+        if np.any(w == 0):  # the rule on the law's equivalent control and e_hat (its k and sliding poles), the
+            # same observer whatever the combination (the ablation compares combinations at one w_o)
             w0 = rule.eso_bandwidth(
                 ctx.nominal,
                 ctx.sample_time,
                 settings.resolution,
-                law["law"],
-                rule_combine,
+                "proposed",
+                "replace",
                 law["k"],
                 law["tau"],
                 law["rho"],
@@ -158,6 +158,7 @@ def wrap(settings: EstimatorSettings, ctx: ControllerContext, build_inner: Calla
     T = analytic.phase_variable_transform(nominal)
     info = resolved(settings, ctx, settings.combine)
     if settings.name == "levant":
+        designs = None
         st = levant.new_levant_state(info["lipschitz"], T, h, N)
         kernels = (levant.differentiate, levant._no_prediction, levant.reset_levant)  # noqa: SLF001
     else:
@@ -193,4 +194,6 @@ def wrap(settings: EstimatorSettings, ctx: ControllerContext, build_inner: Calla
             )
         st = st._replace(ehat=ext)
     info["combine"] = combine
-    return EstimatedController(inner, st, kernels, has_e, info)
+    wrapped = EstimatedController(inner, st, kernels, has_e, info)
+    wrapped.designs = designs
+    return wrapped
