@@ -379,7 +379,14 @@ SMC_SIGNAL_ENTITIES = {
     "u_n": "control/u_n",
     "branch": "control/branch",
     "e_hat": "estimator/e_hat",
+    "est_y": "estimation/y_hat",
+    "est_y_dot": "estimation/y_dot_hat",
+    "est_y_ddot": "estimation/y_ddot_hat",
+    "est_y_dddot": "estimation/y_dddot_hat",
+    "est_e": "estimation/e_hat",
 }
+#: the true phase variables beside an estimator's estimates (entity stem, column of z)
+ESTIMATED_TRUE = (("y", 0), ("y_dot", 1), ("y_ddot", 2), ("y_dddot", 3))
 
 
 def recording_series(traj: Trajectory, i: int) -> dict[str, np.ndarray]:
@@ -391,7 +398,9 @@ def recording_series(traj: Trajectory, i: int) -> dict[str, np.ndarray]:
     ``control/voltage`` the applied voltage; the controller's signals under the names of
     ``SMC_SIGNAL_ENTITIES`` or ``controller/<name>``; ``estimator/e_true`` the true lumped
     uncertainty and, with a UDE estimate, ``estimator/error`` = e_hat - e_true;
-    ``disturbance/d``. Works on a whole trajectory and on a block of one.
+    ``disturbance/d``; behind an estimator its z_hat and e_hat under ``estimation/*_hat`` beside the true
+    ``estimation/y`` .. ``estimation/y_dddot`` (z = T x) and ``estimation/e``. Works on a whole trajectory
+    and on a block of one.
     """
     y = traj.extra["z"][i, :, 0]
     series = {"tracking/y": y}
@@ -407,5 +416,10 @@ def recording_series(traj: Trajectory, i: int) -> dict[str, np.ndarray]:
     series["estimator/e_true"] = e_true
     if "e_hat" in traj.signals:
         series["estimator/error"] = series["estimator/e_hat"] - e_true
+    if "est_y" in traj.signals:  # an estimator: its estimates beside the true values (docs/estimation.md)
+        for stem, j in ESTIMATED_TRUE:
+            series[f"estimation/{stem}"] = traj.extra["z"][i, :, j]
+        if "est_e" in traj.signals:
+            series["estimation/e"] = e_true
     series["disturbance/d"] = traj.disturbance[i]
     return series
