@@ -158,6 +158,22 @@ SERIES: dict[str, SeriesSpec] = {
         "d, matched disturbance (V)", "V", "matched disturbance voltage d(t) at the motor", (140, 86, 75)
     ),
 }
+#: the phase variables and the lumped uncertainty, true and estimated (recorded with controller.estimator
+#: other than "measured"): key stem, symbol, unit, meaning
+_ESTIMATED = (
+    ("y", "y", "rad", "link angle y = theta + alpha"),
+    ("y_dot", "y′", "rad/s", "y', the second phase variable"),
+    ("y_ddot", "y″", "rad/s^2", "y'', the third phase variable"),
+    ("y_dddot", "y‴", "rad/s^3", "y''', the fourth phase variable"),
+    ("e", "e", "V", "lumped uncertainty e (matched, in volts)"),
+)
+for _stem, _sym, _unit, _meaning in _ESTIMATED:
+    SERIES[f"estimation/{_stem}"] = SeriesSpec(
+        f"{_sym}, true ({_unit})", _unit, f"{_meaning} of the plant, true (the simulator's)", (44, 160, 44), 4.0
+    )
+    SERIES[f"estimation/{_stem}_hat"] = SeriesSpec(
+        f"{_sym}, estimated ({_unit})", _unit, f"{_meaning}: the estimator's estimate", (214, 39, 40)
+    )
 
 #: the states of control/branch: value -> (label, colour); the value is the code of eq. 32's branch
 STATE_LABELS: dict[str, tuple[str, tuple[int, int, int]]] = {
@@ -171,6 +187,7 @@ GROUPS = {
     "control": "what does the controller do?",
     "sliding": "does it chatter? (sliding variable, estimator)",
     "controller": "the controller's own signals",
+    "estimation": "what does the estimator see? (true and estimated)",
 }
 
 
@@ -222,6 +239,12 @@ VIEWS: tuple[ViewSpec, ...] = (
         name_alone="true lumped uncertainty e (V)",
     ),
     ViewSpec("estimation error ê − e (V)", ("estimator/error",), "sliding", 2),
+    *(
+        ViewSpec(
+            f"{sym}: true and estimated ({unit})", (f"estimation/{stem}", f"estimation/{stem}_hat"), "estimation", i
+        )
+        for i, (stem, sym, unit, _) in enumerate(_ESTIMATED)
+    ),
 )
 
 
