@@ -4,11 +4,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from udesmc.compare.report_estimators import estimator_sections
 from udesmc.reports import ReportWriter, figure, fmt, md_table
 
 __all__ = ["write_report", "markdown", "FIGURE"]
 
 FIGURE = "compare_steps.png"
+ESTIMATOR_FIGURE = "compare_estimators.png"
 SCENARIO_ORDER = ("paper", "rig_1khz", "rig_500hz")
 
 
@@ -209,17 +211,25 @@ def markdown(res: dict) -> str:
                 "(- : not within the run).",
                 "",
             ]
-    lines += _rig_check(res) + _sampling_alone(res) + ["## Figure", "", f"![step responses]({FIGURE})", ""]
+    lines += _rig_check(res) + estimator_sections(res) + _sampling_alone(res)
+    lines += ["## Figure", "", f"![step responses]({FIGURE})", ""]
+    if res.get("estimators", {}).get("rows"):
+        lines += [f"![step responses behind an estimator]({ESTIMATOR_FIGURE})", ""]
     return "\n".join(lines)
 
 
-def _figure(writer: ReportWriter, res: dict) -> None:
-    scenarios = [s for s in SCENARIO_ORDER if s in res["scenarios"]]
+def _figure(writer: ReportWriter, res: dict, estimators: bool = False) -> None:
+    if estimators:
+        est = res["estimators"]
+        scenarios, names, file_name = list(est["scenarios"]), list(est["rows"]), ESTIMATOR_FIGURE
+    else:
+        scenarios = [s for s in SCENARIO_ORDER if s in res["scenarios"]]
+        names, file_name = list(res["controllers"]), FIGURE
     fig, ax = figure(2, len(scenarios), figsize=(5 * len(scenarios), 7), squeeze=False)
-    colours = {name: f"C{i % 10}" for i, name in enumerate(res["controllers"])}
+    colours = {n: f"C{i % 10}" for i, n in enumerate(names)}
     for j, scenario in enumerate(scenarios):
         first = None
-        for name in res["controllers"]:
+        for name in names:
             tr = res["traces"].get((name, scenario))
             if tr is None:
                 continue
@@ -237,14 +247,16 @@ def _figure(writer: ReportWriter, res: dict) -> None:
         ax[1, j].set_ylabel("applied V [V], full rate")
         ax[1, j].set_xlabel("t [s]")
     ax[0, 0].legend(fontsize=7, ncol=2)
-    writer.figure(FIGURE, fig)
+    writer.figure(file_name, fig)
 
 
 def write_report(res: dict, out) -> list[Path]:
-    """compare.json (without the traces), compare.md and the figure."""
+    """compare.json (without the traces), compare.md and the figures."""
     writer = ReportWriter(out)
     body = {k: v for k, v in res.items() if k != "traces"}
     writer.json("compare.json", body)
     writer.text("compare.md", markdown(body | {"traces": res["traces"]}))
     _figure(writer, res)
+    if res.get("estimators", {}).get("rows"):
+        _figure(writer, res, estimators=True)
     return writer.commit()

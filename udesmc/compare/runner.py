@@ -11,7 +11,9 @@ reference model (``follows_reference_model``; None otherwise), RMS(y - r) after
 frequency, max |u| and the saturation fraction. Next to them: the implicit and
 the explicit sign law under sampling alone, the proposed law with one part of
 the rig's sensor chain changed at a time, and the linear loop check
-(:mod:`udesmc.compare.linear`).
+(:mod:`udesmc.compare.linear`). The ``LAW+ESTIMATOR`` rows (:mod:`udesmc.compare.estimators`) run the
+laws behind an estimator, each with the linear check's prediction of its status
+(:mod:`udesmc.compare.estimator_check`).
 
 Writes ``compare.json``, ``compare.md`` and ``compare_steps.png`` through
 :class:`udesmc.reports.ReportWriter` (nothing is written if a run fails).
@@ -24,6 +26,8 @@ import os
 import time
 
 from udesmc import __version__, errors, metrics
+from udesmc.compare.estimator_check import agrees, predict_row
+from udesmc.compare.estimators import estimator_items, estimator_results, estimator_rows
 from udesmc.compare.linear import linear_check
 from udesmc.control.registry import BUILTIN, controller_class, plugin_laws
 from udesmc.parallel import map_or_serial
@@ -56,7 +60,7 @@ def scenario_config(d: dict, scenario: str, law: str, quick: bool, extra=()) -> 
 
 def _check_plugins(controllers) -> dict[str, str]:
     """Name as given -> the law it runs (file paths made absolute); each class loaded and checked."""
-    return plugin_laws(controllers, "the built-in controllers always run")
+    return plugin_laws(controllers, "the built-in controllers always run; LAW+ESTIMATOR adds a row behind an estimator")
 
 
 def _run_one(item):
@@ -72,7 +76,7 @@ def _run_one(item):
             "error": str(exc),
             "seconds": time.perf_counter() - t0,
         }
-        return key, entry, None
+        return key, _with_prediction(entry, config, rule), None
     tr, m = res.trajectory, res.metrics[0]
     r = response_metrics(tr, config, rule)[0]
     ch = with_cycle_frequency(m["chatter"], r["hf_rms_volts"], rule)
@@ -91,6 +95,7 @@ def _run_one(item):
         "diverged_at_s": None,
         "seconds": time.perf_counter() - t0,
     }
+    entry = _with_prediction(entry, config, rule)
     stride = max(1, tr.t.size // TRACE_POINTS)
     zoom = tr.window(*ZOOM_S)
     trace = {
@@ -105,12 +110,25 @@ def _run_one(item):
     return key, entry, trace
 
 
+def _with_prediction(entry: dict, config, rule) -> dict:
+    """The entry of a run behind an estimator with the linear check's prediction and whether it agrees."""
+    if config.controller.estimator == "measured":
+        return entry
+    pred = predict_row(config, rule)
+    return {
+        **entry,
+        "prediction": pred,
+        "agrees": agrees(pred["status"], entry["status"]) if pred.get("status") else None,
+    }
+
+
 def run_compare(controllers=(), quick: bool = False, workers: int = 2, definition: dict | None = None) -> dict:
     """The results dict of the comparison (``traces`` holds the step responses for the figure)."""
     t_start = time.perf_counter()
     d = definition or load_definition("compare")
     rule = metrics.StatusRule(**d["status"])
-    plugins = _check_plugins(controllers)
+    est_rows, plain = estimator_rows(d, controllers)
+    plugins = _check_plugins(plain)
     laws = {name: name for name in d["controllers"]["laws"]}
     for name in laws:
         errors.choice("controllers.laws", name, BUILTIN)
@@ -138,6 +156,7 @@ def run_compare(controllers=(), quick: bool = False, workers: int = 2, definitio
         items.append(
             (("filter_probe", variant), scenario_config(d, fp["scenario"], fp["law"], quick, sets), rule, True)
         )
+    items += estimator_items(d, est_rows, quick, rule)
     done = map_or_serial(_run_one, items, workers)
 
     out = {
@@ -167,13 +186,16 @@ def run_compare(controllers=(), quick: bool = False, workers: int = 2, definitio
                 out["reference_model"][scenario] = trace["model_step"]
         elif key[0] == "sampling_alone":
             out["sampling_alone"]["runs"][key[1]] = entry
-        else:
+        elif key[0] == "filter_probe":
             out["filter_probe"]["variants"][key[1]] = {"set": fp["variants"][key[1]], **entry}
+        elif key[0] == "estimators":
+            traces[(key[1], key[2])] = trace
     lc = d["linear_check"]
     base = scenario_config(d, "paper", "lqr", quick)
     out["linear_check"] = linear_check(
         nominal_parameters(base), true_parameters(base), lc["rates_hz"], lc["cutoffs_hz"], lc["damping"]
     )
+    out["estimators"] = estimator_results(d, est_rows, done)
     lqr = out["controllers"].get("lqr", {})
     out["real_rig_check"] = {s: lqr[s]["status"] for s in ("rig_1khz", "rig_500hz") if s in lqr}
     out["elapsed_s"] = time.perf_counter() - t_start
