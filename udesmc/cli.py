@@ -198,7 +198,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--controller",
         action="append",
         metavar="SPEC",
-        help="law to run: a built-in name, 'package.module:Class' or 'path/to/file.py:Class' "
+        help="law to run: a built-in name, 'package.module:Class' or 'path/to/file.py:Class', each also as "
+        "LAW+ESTIMATOR behind an estimator (eso, kalman, levant; e.g. proposed+kalman) "
         "(repeatable; default: proposed and sat)",
     )
     mc.add_argument("--out", default="results/montecarlo", help="output folder (default: results/montecarlo)")
@@ -230,7 +231,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--controller",
         action="append",
         metavar="SPEC",
-        help="add a controller: 'package.module:Class' or 'path/to/file.py:Class' (repeatable)",
+        help="add a controller: 'package.module:Class' or 'path/to/file.py:Class', or a LAW+ESTIMATOR row "
+        "(e.g. sat+kalman, path/to/file.py:Class+eso; repeatable)",
     )
     cmp_.add_argument("--quick", action="store_true", help="shorter runs, for CI")
     cmp_.add_argument("--out", default="results/compare", help="output folder (default: results/compare)")

@@ -43,6 +43,7 @@ from scipy.stats import qmc
 
 from udesmc import errors, jit
 from udesmc.control.registry import BUILTIN, controller_class, resolve_path
+from udesmc.estimation import ESTIMATORS, split_law
 from udesmc.parallel import map_or_serial
 from udesmc.reports import locked_output
 from udesmc.scale import online
@@ -162,9 +163,12 @@ def stepping() -> str:
     return "loop" if jit.available() else "auto"
 
 
-def check_controllers(controllers) -> dict[str, str]:
-    """``--controller`` values -> the ``controller.law`` each runs (a file path made absolute, against the
-    working directory); every class is loaded and checked before any run.
+def check_controllers(controllers) -> dict[str, tuple[str, str | None]]:
+    """``--controller`` values -> (the ``controller.law`` each runs, its estimator); every class is loaded and
+    checked before any run.
+
+    A file path is made absolute against the working directory; ``LAW+ESTIMATOR`` (``proposed+eso``) runs the
+    law behind that estimator, a plain name with the base config's ``controller.estimator`` (None).
     """
     controllers = tuple(controllers)
     if not controllers:
@@ -177,20 +181,24 @@ def check_controllers(controllers) -> dict[str, str]:
         raise errors.ConfigError(f"--controller = {list(controllers)!r} repeats a name; allowed: distinct names")
     laws = {}
     for c in controllers:
-        if not (isinstance(c, str) and ":" in c):
-            errors.choice("--controller", c, CONTROLLERS)
-        laws[c] = resolve_path(c)
-        controller_class(laws[c])
+        law, est = split_law(c) if isinstance(c, str) else (c, "measured")
+        if not (isinstance(law, str) and ":" in law):
+            allowed = (*CONTROLLERS, *(f"LAW+{e}" for e in ESTIMATORS[1:]))
+            errors.choice("--controller", law if law in CONTROLLERS else c, allowed)
+        laws[c] = (resolve_path(law), None if est == "measured" else est)
+        controller_class(laws[c][0])
     return laws
 
 
-def _plant_config(base: cfgmod.TestbedConfig, law: str, factors: np.ndarray, names) -> cfgmod.TestbedConfig:
+def _plant_config(base: cfgmod.TestbedConfig, law, factors: np.ndarray, names) -> cfgmod.TestbedConfig:
+    law, est = law if isinstance(law, tuple) else (law, None)
     unc = dict(base.plant.uncertainty)
     unc.update({k: float(v) for k, v in zip(names, factors)})
+    ctl = dataclasses.replace(base.controller, law=law)
     return dataclasses.replace(
         base,
         plant=dataclasses.replace(base.plant, uncertainty=unc),
-        controller=dataclasses.replace(base.controller, law=law),
+        controller=ctl if est is None else dataclasses.replace(ctl, estimator=est),
     )
 
 
