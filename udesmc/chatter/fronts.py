@@ -10,7 +10,11 @@ super_twisting: L; options must be equal within a batch), the batch runs the sub
 built-in class at each value). A batch that diverges numerically is split in halves until the
 diverging runs stand alone. A plugin (``--controller SPEC``) is swept over the option its class
 declares as ``fronts_knob = {"option": name, "values": [...]}`` (the first five in quick mode),
-one run per value, else it runs once at its defaults.
+one run per value, else it runs once at its defaults. A ``LAW+ESTIMATOR`` entry of the knobs
+(``proposed+eso``, :func:`udesmc.estimation.split_law`) runs the law behind that estimator, swept over
+the estimator's knob (``observer_bandwidth``, ``disturbance_rate_bound``: per-run values), on the
+effects its ``effects`` list names (all when absent). An entry may name its law in ``law`` and add
+overrides in ``set`` (a variant under its own name: ``ude1+eso/ramp_e``).
 
 Per point: the knobs, the status (:func:`udesmc.metrics.status`), ``rms_e_y`` (RMS of the
 tracking error over the metrics window: y - y_m for a law that follows the reference model,
@@ -33,6 +37,7 @@ from udesmc.chatter import fronts_analysis as FA
 from udesmc.chatter.plan import Definition, with_controller, with_t_final
 from udesmc.chatter.sweeps import SWEEPS
 from udesmc.control.registry import controller_class, plugin_laws
+from udesmc.estimation import split_law
 from udesmc.parallel import map_or_serial
 from udesmc.signals import Disturbance, DisturbanceBank
 from udesmc.testbed import config as cfgmod
@@ -52,6 +57,8 @@ __all__ = [
 
 #: points of a plugin's declared knob used in quick mode
 PLUGIN_QUICK_POINTS = 5
+#: knobs that are per-run values of the testbed (one lockstep batch per law and effect)
+PER_RUN_KNOBS = ("rho", "tau", "eps", "observer_bandwidth", "disturbance_rate_bound")
 #: what a point reports
 POINT_KEYS = ("knobs", "status", "rms_e_y", "tv_u", "e_hf", "max_abs_u", "fraction_outside_layer")
 
@@ -78,7 +85,7 @@ class FrontJob:
 
 def point_config(base: TestbedConfig, knobs: dict) -> TestbedConfig:
     """The config of one point: a per-run knob (rho, tau, eps) set on the controller, any other as an option."""
-    per_run = {k: float(v) for k, v in knobs.items() if k in ("rho", "tau", "eps")}
+    per_run = {k: float(v) for k, v in knobs.items() if k in PER_RUN_KNOBS}
     options = {k: v for k, v in knobs.items() if k not in per_run and k != "eps_factor"}
     cfg = with_controller(base, **per_run) if per_run else base
     return with_controller(cfg, options={**cfg.controller.options, **options}) if options else cfg
@@ -162,13 +169,21 @@ def front_jobs(defn: Definition, plugins: dict[str, str], rule: metrics.StatusRu
     jobs = []
     for effect, base in front_effects(defn).items():
         for law, spec in knobs.items():
-            cfg = with_controller(base, law=law)
-            target = "y_m" if getattr(controller_class(law), "follows_reference_model", False) else "r"
+            if effect not in spec.get("effects", [effect]):
+                continue
+            base_law, est = split_law(spec.get("law", law))
+            cfg = with_controller(base, law=base_law)
+            if est != "measured":
+                cfg = with_controller(cfg, estimator=est)
+            if spec.get("set"):  # a variant of the law: its own overrides
+                cfg = cfgmod.apply_overrides(cfg, spec["set"])
+            target = "y_m" if getattr(controller_class(base_law), "follows_reference_model", False) else "r"
             mode = "sweep" if law in SWEEPS else "batch"
-            if mode == "batch" and not (spec["knob"] in ("rho", "tau", "eps") or law == "proposed"):
+            if mode == "batch" and not (spec["knob"] in PER_RUN_KNOBS or law == "proposed"):
                 raise errors.ConfigError(
-                    f"fronts.knobs.{law}.knob = {spec['knob']!r} is not allowed; allowed: rho, "
-                    "tau, eps (per-run values), or a law of udesmc.chatter.sweeps.SWEEPS"
+                    f"fronts.knobs.{law}.knob = {spec['knob']!r} is not allowed; allowed: "
+                    + ", ".join(PER_RUN_KNOBS)
+                    + " (per-run values), or a law of udesmc.chatter.sweeps.SWEEPS"
                 )
             jobs.append(FrontJob(effect, law, cfg, tuple(_knobs(cfg, law, spec, defn.quick)), mode, target, rule))
         for name, spec in plugins.items():
@@ -263,8 +278,8 @@ def fronts_result(
     configs = front_effects(defn)
     effects = {}
     for name in fr["effects"]:
-        per_law = {law: [] for law in laws}
         target = {}
+        per_law = {law: [] for law in laws if any(j.effect == name and j.law == law for j in jobs)}
         for job, pts in zip(jobs, rows):
             if job.effect == name:
                 per_law[job.law] += pts
@@ -282,7 +297,7 @@ def fronts_result(
                     "stable_range_rms_e_y": an["laws"][law]["stable_range"],
                     "e_y_target": target.get(law),
                 }
-                for law in laws
+                for law in per_law
             },
             "dominance": an["dominance"],
             "ties": an["ties"],

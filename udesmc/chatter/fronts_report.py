@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 from udesmc import __version__
+from udesmc.chatter.fronts import PER_RUN_KNOBS
 from udesmc.reports import figure, fmt, md_table
 
 #: the paper's chatter claim (abstract and Sec. 7): the proposed law trades chatter against accuracy better than sat
@@ -204,7 +205,7 @@ def _knob_table(r: dict) -> list[str]:
             )
         else:
             vals = f"{spec.get('values', spec.get('factors'))} (quick {spec['quick']})"
-        batched = "one batch" if spec["knob"] in ("rho", "tau", "eps") or law == "proposed" else "one run per point"
+        batched = "one batch" if spec["knob"] in PER_RUN_KNOBS or law == "proposed" else "one run per point"
         rows.append([law, str(spec["knob"]), vals, batched])
     for name in r["plugins"]:
         rows.append(
