@@ -21,6 +21,7 @@ from udesmc.chatter import plan
 from udesmc.chatter.fronts_report import claim_lines, verdict
 from udesmc.chatter.study import run_chatter
 from udesmc.errors import ConfigError
+from udesmc.estimation import split_law
 from udesmc.reports import load_definition
 from udesmc.testbed.config import TestbedConfig, apply_overrides
 from udesmc.testbed.scenario import run_scenarios
@@ -169,14 +170,20 @@ def test_front_configs_equal_the_set_string_derivation_and_each_law_is_one_batch
         eff = d["effects"][job.effect]["set"] if job.effect in d["effects"] else extra[job.effect]["set"]
         assert len(job.knobs) >= need, (job.effect, job.law)
         assert job.mode == ("sweep" if job.law in ("lqr", "super_twisting") else "batch")
+        spec = d["fronts"]["knobs"][job.law]
+        law, estimator = split_law(spec.get("law", job.law))
+        law_sets = [
+            f"controller.law={law}",
+            *([f"controller.estimator={estimator}"] if estimator != "measured" else []),
+        ]
         for k in job.knobs:
             knob = [
-                f"controller.{key}={v!r}" if key in ("rho", "tau", "eps") else f"controller.options.{key}={v!r}"
+                f"controller.{key}={v!r}" if key in fr.PER_RUN_KNOBS else f"controller.options.{key}={v!r}"
                 for key, v in k.items()
                 if key != "eps_factor"
             ]
             want = apply_overrides(
-                TestbedConfig(), [*d["base"]["set"], *eff, *t_final, f"controller.law={job.law}", *knob]
+                TestbedConfig(), [*d["base"]["set"], *eff, *t_final, *law_sets, *spec.get("set", []), *knob]
             )
             assert fr.point_config(job.base, k) == want, (job.effect, job.law, k)
         cfgs = fr.batch_configs(job, range(len(job.knobs)))
@@ -185,7 +192,9 @@ def test_front_configs_equal_the_set_string_derivation_and_each_law_is_one_batch
             key = next(iter(job.knobs[0]))
             assert cfgs[0].controller.options[f"{key}_per_run"] == [k[key] for k in job.knobs]
     pairs = {(j.effect, j.law) for j in jobs}
-    assert len(pairs) == len(jobs) == len(d["fronts"]["effects"]) * len(d["fronts"]["knobs"])
+    runs_on = {law: spec.get("effects", d["fronts"]["effects"]) for law, spec in d["fronts"]["knobs"].items()}
+    assert len(pairs) == len(jobs) == sum(len(effects) for effects in runs_on.values())
+    assert runs_on["proposed+kalman"] == ["realistic_1khz"]  # the estimator variants on the rig-like effect
     assert len(d["fronts"]["effects"]) >= 6 and len(d["fronts"]["knobs"]) >= 5
 
 
