@@ -80,6 +80,7 @@ def _tiny_definition():
     d["sampling_alone"] = {"laws": ["sign"], "set": d["sampling_alone"]["set"] + fast[:1] + ["run.t_final=1.0"]}
     d["filter_probe"]["variants"] = {"chain": []}
     d["linear_check"]["rates_hz"] = [1000.0]
+    d["estimators"] = {"rows": ["ude1+kalman"], "scenarios": ["rig_1khz"], "ablation": {}}
     return d
 
 
@@ -90,7 +91,12 @@ def test_compare_writes_every_promised_key_per_controller_and_scenario(tmp_path,
     monkeypatch.chdir(REPO)
     res = run_compare(["experiments/controllers/pd.py:PD"], quick=False, workers=1, definition=_tiny_definition())
     paths = write_report(res, tmp_path / "cmp")
-    assert sorted(p.name for p in paths) == ["compare.json", "compare.md", "compare_steps.png"]
+    assert sorted(p.name for p in paths) == [
+        "compare.json",
+        "compare.md",
+        "compare_estimators.png",
+        "compare_steps.png",
+    ]
     data = json.loads((tmp_path / "cmp" / "compare.json").read_text())
     assert set(data["controllers"]) == {"lqr", "implicit_smc", "experiments/controllers/pd.py:PD"}
     for name, per in data["controllers"].items():
@@ -114,6 +120,10 @@ def test_compare_writes_every_promised_key_per_controller_and_scenario(tmp_path,
     assert data["sampling_alone"]["runs"]["sign"]["status"] == "chatters"
     md = (tmp_path / "cmp" / "compare.md").read_text()
     assert "## Sampling alone" in md and "## Real-rig check" in md and "compare_steps.png" in md
+    row = data["estimators"]["runs"]["ude1+kalman"]["rig_1khz"]
+    assert row["prediction"]["status"] in ("stable", "chatters", "unstable", "diverges")
+    assert row["agrees"] == (row["prediction"]["status"] == row["status"])
+    assert row["prediction"]["estimator"]["name"] == "kalman" and "## Laws behind an estimator" in md
 
 
 @pytest.mark.parametrize("spec, needle", [("lqr", "'package.module:Class'"), ("nothere.py:X", "no file")])

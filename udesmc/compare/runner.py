@@ -111,7 +111,7 @@ def _run_one(item):
 
 
 def _with_prediction(entry: dict, config, rule) -> dict:
-    """The entry of a run behind an estimator with the linear check's prediction and whether it agrees."""
+    """Return the entry of a run behind an estimator with the linear check's prediction and whether it agrees."""
     if config.controller.estimator == "measured":
         return entry
     pred = predict_row(config, rule)
