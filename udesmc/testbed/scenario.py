@@ -188,9 +188,10 @@ def controller_context(configs: list[TestbedConfig], reference) -> ControllerCon
 
 
 def estimator_settings(configs: list[TestbedConfig]) -> EstimatorSettings:
-    """The estimator of a batch (``controller.estimator`` and its knobs): designed for the scenario's encoder
-    resolution and noise (q_eff^2/12 = q^2/12 + noise_std^2; the rig's 4096 counts when the encoders are ideal),
-    its amplifier limit and computation delay.
+    """Return the estimator of a batch (``controller.estimator`` and its knobs).
+
+    It is designed for the scenario's encoder resolution and noise (q_eff^2/12 = q^2/12 + noise_std^2; the
+    rig's 4096 counts when the encoders are ideal), its amplifier limit and its computation delay.
     """
     cfg = configs[0]
     c, s = cfg.controller, cfg.sensors
