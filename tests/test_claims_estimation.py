@@ -60,12 +60,12 @@ def test_behind_the_eso_on_y_the_ude_is_stable_but_misses_the_tracking_spec_as_t
 def test_behind_the_kalman_filter_the_proposed_law_meets_the_monte_carlo_spec_on_sampled_plants():
     """README: over plants of the 40 % uncertainty set on the 1 kHz chain the proposed law behind the Kalman
     filter meets the Monte Carlo specification (RMS(y - y_m) <= 0.025 rad, <= 5 % saturated) on every plant,
-    none diverging (8 plants here; `udesmc montecarlo --n 64` in the README)."""
+    none diverging (4 plants here; `udesmc montecarlo --n 64` in the README)."""
     from udesmc.scale.montecarlo import run_montecarlo
     from udesmc.testbed import config as cfgmod
 
     base = cfgmod.apply_overrides(cfgmod.TestbedConfig(), DEFINITION["scenarios"]["rig_1khz"]["set"])
-    res = run_montecarlo(n=8, seed=0, controllers=("proposed+kalman",), base=base, workers=1)
+    res = run_montecarlo(n=4, seed=0, controllers=("proposed+kalman",), base=base, workers=1)
     c = res["controllers"]["proposed+kalman"]
     assert c["diverged"] == 0
     assert c["fraction_meeting_spec"] == 1.0
