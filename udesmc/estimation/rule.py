@@ -17,6 +17,10 @@ the ESO and the law's linear part) stays within ``NOISE_SHARE`` of the status ru
 ``MAX_WH`` / h. The differentiator's bound defaults to what the physics allows
 (:func:`levant_bound`); the Kalman filter's process noise to the uncertainty bound
 (:data:`DEFAULT_RATE_BOUND`).
+
+The rule gives stability, not accuracy: at the bandwidth it allows (73 rad/s at 1 kHz with 4096 counts)
+the ESO's estimate of e lags by 5 e'/w_o, which the law's compliance s b/(k c_0) = 3.5 rad/V turns into
+tracking error (``docs/estimation.md``).
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ import math
 import numpy as np
 
 from udesmc import errors, metrics
-from udesmc.control.model_following import ModelFollowingController, design
+from udesmc.control.model_following import ModelFollowingController, design, resolved_eps
 from udesmc.control.smc import ControllerConfig
 from udesmc.estimation import linear
 from udesmc.estimation.observer import eso_design, kalman_design
@@ -62,7 +66,7 @@ UDE_LAWS = ("ude1", "ude2", "proposed")
 def _smc_matrix(nominal: RigParameters, law: str, k, tau, rho, eps, h, poles, design_model) -> tuple:
     """(M, order, s b, eps) of the model-following law's one product (v = [x, z_m, r, d, xi])."""
     d = design(nominal, poles, design_model, *reference_model("unity_dc"))
-    eps = eps if eps > 0 else rho * 1e-3 * d.sb * d.sb  # model_following.resolved_eps
+    eps = resolved_eps(eps, rho, d.sb)
     cfg = ControllerConfig(law=law, k=k, tau=tau, eps=eps, rho=rho, sample_time=h)
     engine = ModelFollowingController(cfg, d.A, d.B, d.s, d.T, d.A_m, d.B_m, lambda t: 0.0)
     st = engine.smc.kernel_state
