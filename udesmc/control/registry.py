@@ -23,25 +23,25 @@ import sys
 from pathlib import Path
 
 from udesmc import errors
+from udesmc.control.laws import LAW_CLASSES, LAWS
 
-#: built-in name -> "module:Class"
-BUILTIN = {
-    "sign": "udesmc.control.model_following:Sign",
-    "sat": "udesmc.control.model_following:Sat",
-    "ude1": "udesmc.control.model_following:UDE1",
-    "ude2": "udesmc.control.model_following:UDE2",
-    "proposed": "udesmc.control.model_following:Proposed",
+__all__ = ["BASELINES", "BUILTIN", "SMC_LAWS", "controller_class", "is_builtin", "plugin_laws", "resolve_path"]
+
+#: the paper's sliding-mode family (they carry the signals of udesmc.control.laws.SIGNALS)
+SMC_LAWS = LAWS
+#: the baselines, built with the protocol as a user's class would be: name -> "module:Class"
+_BASELINE_CLASSES = {
     "lqr": "udesmc.control.lqr:LQR",
     "super_twisting": "udesmc.control.super_twisting:SuperTwisting",
     "implicit_smc": "udesmc.control.implicit_smc:ImplicitSMC",
 }
-#: the paper's sliding-mode family (they carry sigma, sigma_star, u_eq, u_n, e_hat, branch)
-SMC_LAWS = ("sign", "sat", "ude1", "ude2", "proposed")
-#: the baselines, built with the protocol as a user's class would be
-BASELINES = ("lqr", "super_twisting", "implicit_smc")
+BASELINES = tuple(_BASELINE_CLASSES)
+#: the controller registry: every built-in name -> "module:Class" (the tests run over all of them)
+BUILTIN = {**{law: f"udesmc.control.model_following:{LAW_CLASSES[law]}" for law in SMC_LAWS}, **_BASELINE_CLASSES}
 
 
 def is_builtin(spec: str) -> bool:
+    """Whether ``spec`` is a built-in controller name (a key of ``BUILTIN``)."""
     return spec in BUILTIN
 
 
@@ -77,8 +77,10 @@ def _load_file(path: Path, spec: str):
 
 
 def resolve_path(spec: str, base_dir: str | Path | None = None) -> str:
-    """``spec`` with a ``file.py`` part made absolute (relative to the working directory,
-    else to ``base_dir``); other specs unchanged.
+    """Return ``spec`` with a ``file.py`` part made absolute.
+
+    The path is taken relative to the working directory, else to ``base_dir``; other specs are
+    returned unchanged.
     """
     if is_builtin(spec):
         return spec
@@ -93,7 +95,7 @@ def resolve_path(spec: str, base_dir: str | Path | None = None) -> str:
 
 
 def controller_class(spec: str, base_dir: str | Path | None = None) -> type:
-    """The class named by ``spec`` (checked: it has ``step`` and ``reset``)."""
+    """Return the class named by ``spec`` (checked: it has ``step`` and ``reset``)."""
     if not isinstance(spec, str) or not spec:
         raise errors.ConfigError(f"controller.law = {spec!r} is not allowed; allowed: a non-empty string")
     if is_builtin(spec):
@@ -130,9 +132,11 @@ def controller_class(spec: str, base_dir: str | Path | None = None) -> type:
 
 
 def plugin_laws(specs, builtins_note: str) -> dict[str, str]:
-    """``--controller`` plugin specs: name as given -> the law it runs (a file path made absolute),
-    each class loaded and checked. A built-in name, a spec without ':' or a repeated spec is a
-    ConfigError; ``builtins_note`` tells in its message where the built-in laws run instead.
+    """Check ``--controller`` plugin specs and return name as given -> the law it runs.
+
+    A file path is made absolute, and each class is loaded and checked. A built-in name, a spec
+    without ':' or a repeated spec is a ConfigError; ``builtins_note`` tells in its message where
+    the built-in laws run instead.
     """
     out = {}
     for spec in specs or ():

@@ -8,12 +8,9 @@ sensors' output, as without this package), ``"eso"``, ``"kalman"`` or ``"levant"
 
 from __future__ import annotations
 
-#: the values of controller.estimator
-ESTIMATORS = ("measured", "eso", "kalman", "levant")
-#: the values of controller.estimator_combine: how a built-in law uses the estimator's e_hat
-COMBINES = ("auto", "replace", "feed", "both")
-#: the estimators with an estimate of the lumped uncertainty
-WITH_E = ("eso", "kalman")
+from udesmc.control.laws import ESTIMATOR_COMBINES as COMBINES
+from udesmc.control.laws import ESTIMATORS
+from udesmc.control.laws import ESTIMATORS_WITH_E as WITH_E
 
 __all__ = ["COMBINES", "ESTIMATORS", "WITH_E", "split_law"]
 

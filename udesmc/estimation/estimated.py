@@ -27,11 +27,12 @@ from __future__ import annotations
 import numpy as np
 
 from udesmc import jit
+from udesmc.control.laws import ESTIMATOR_SIGNALS
 
 __all__ = ["EstimatedController", "EstimatedState", "ESTIMATE_SIGNALS"]
 
-#: the signals the estimator adds (z_hat, then e_hat)
-ESTIMATE_SIGNALS = ("est_y", "est_y_dot", "est_y_ddot", "est_y_dddot", "est_e")
+#: the signals the estimator adds (z_hat, then e_hat; declared in udesmc.control.laws)
+ESTIMATE_SIGNALS = ESTIMATOR_SIGNALS
 
 estimate = jit.role("estimate", 1)
 predict = jit.role("predict", 1)

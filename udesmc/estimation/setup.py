@@ -17,6 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from udesmc import errors
+from udesmc.control.defaults import ESTIMATOR_DEFAULTS, MODEL_FOLLOWING_DEFAULTS, SMC_DEFAULTS
+from udesmc.control.laws import DISTURBANCE_ORDERS
 from udesmc.control.protocol import ControllerContext, Estimate
 from udesmc.control.smc_kernel import EXT_ADD, EXT_REPLACE
 from udesmc.estimation import COMBINES, ESTIMATORS, WITH_E, levant, observer, rule
@@ -51,11 +53,11 @@ class EstimatorSettings:
     disturbance : V, the bound on the matched disturbance used by the differentiator's default L.
     """
 
-    name: str = "measured"
-    combine: str = "auto"
-    bandwidths: tuple = (0.0,)
-    rate_bounds: tuple = (0.0,)
-    order: int = 0
+    name: str = ESTIMATOR_DEFAULTS["estimator"]
+    combine: str = ESTIMATOR_DEFAULTS["estimator_combine"]
+    bandwidths: tuple = (ESTIMATOR_DEFAULTS["observer_bandwidth"],)
+    rate_bounds: tuple = (ESTIMATOR_DEFAULTS["disturbance_rate_bound"],)
+    order: int = ESTIMATOR_DEFAULTS["disturbance_order"]
     resolution: float = DEFAULT_RESOLUTION
     voltage_limit: float = 10.0
     delay: int = 0
@@ -69,8 +71,11 @@ class EstimatorSettings:
         for r in self.rate_bounds:
             errors.positive("controller.disturbance_rate_bound", r, allow_zero=True)
         errors.positive("encoder resolution", self.resolution)
-        if self.order not in (0, 1, 2):
-            raise errors.ConfigError(f"controller.disturbance_order = {self.order!r} is not allowed; allowed: 0, 1, 2")
+        if self.order not in DISTURBANCE_ORDERS:
+            raise errors.ConfigError(
+                f"controller.disturbance_order = {self.order!r} is not allowed; allowed: "
+                + ", ".join(map(str, DISTURBANCE_ORDERS))
+            )
         if self.name == "levant" and self.combine in ("replace", "both"):
             raise errors.ConfigError(
                 f"controller.estimator_combine = {self.combine!r} is not allowed with controller.estimator = "
@@ -86,15 +91,20 @@ def _per_run(values, batch: int, name: str) -> np.ndarray:
 
 
 def _law_settings(ctx: ControllerContext) -> dict:
-    run = dict(ctx.run_settings[0]) if ctx.run_settings else {}
+    """Return the first run's law and gains (a key the run does not set: the built-in laws' default)."""
+    run = {
+        "law": SMC_DEFAULTS["law"],
+        **MODEL_FOLLOWING_DEFAULTS,
+        **(dict(ctx.run_settings[0]) if ctx.run_settings else {}),
+    }
     return {
-        "law": str(run.get("law", "proposed")),
-        "k": float(run.get("k", 5.0)),
-        "tau": float(run.get("tau", 1e-3)),
-        "rho": float(run.get("rho", 5.0)),
-        "eps": float(run.get("eps", 0.0)),
-        "poles": tuple(float(p) for p in run.get("sliding_poles", (-10.0, -10.0, -10.0))),
-        "design_model": str(run.get("design_model", "physical")),
+        "law": str(run["law"]),
+        "k": float(run["k"]),
+        "tau": float(run["tau"]),
+        "rho": float(run["rho"]),
+        "eps": float(run["eps"]),
+        "poles": tuple(float(p) for p in run["sliding_poles"]),
+        "design_model": str(run["design_model"]),
     }
 
 

@@ -47,7 +47,7 @@ stopped (a rerun resumes them).
 
 from __future__ import annotations
 
-import concurrent.futures as cf
+import concurrent.futures
 import json
 import os
 import sys
@@ -61,6 +61,18 @@ from udesmc.scale.executors import EXECUTORS, check_workers, make_executor
 from udesmc.scale.sweep_file import RETRIES, apply_point, load_sweep, point_id
 from udesmc.testbed import config as cfgmod
 from udesmc.testbed.scenario import PER_RUN
+
+__all__ = [
+    "FINISHED",
+    "RESULTS",
+    "batch_key",
+    "batches",
+    "read_results",
+    "run_point",
+    "run_points",
+    "run_sweep",
+    "sweep",
+]
 
 RESULTS = "results.jsonl"
 FINISHED = ("ok", "diverged")
@@ -83,7 +95,10 @@ def run_points(base: cfgmod.TestbedConfig, points: list[dict]) -> list:
     quiet_mujoco_log()  # a Dask worker is a fresh process: no MUJOCO_LOG.TXT in its working directory
     t0 = time.perf_counter()
     try:
-        metrics = online.run_online([apply_point(base, p) for p in points], stepping=montecarlo.stepping())
+        metrics = [
+            m.to_dict()
+            for m in online.run_online([apply_point(base, p) for p in points], stepping=montecarlo.stepping())
+        ]
         for m in metrics:
             errors.check_finite_metrics(m)
     except errors.SimulationDiverged as exc:
@@ -163,7 +178,7 @@ def run_sweep(
     base: cfgmod.TestbedConfig,
     points: list[dict],
     out,
-    executor: cf.Executor,
+    executor: concurrent.futures.Executor,
     retries: int = RETRIES,
     task=None,
     max_tasks: int | None = None,
@@ -242,7 +257,7 @@ def run_sweep(
             pending[submit(items)] = (items, 1)
             counts["submitted"] += len(items)
         while pending:
-            finished, _ = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
+            finished, _ = concurrent.futures.wait(pending, return_when=concurrent.futures.FIRST_COMPLETED)
             for fut in finished:
                 items, attempt = pending.pop(fut)
                 try:

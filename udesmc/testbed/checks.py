@@ -15,19 +15,19 @@ import tomllib
 from pathlib import Path
 
 from udesmc import errors
+from udesmc.rig import effects
 
-#: PlantConfig fields that only the MuJoCo engine models; the analytic engine (eq. 41) rejects a
-#: value other than the default, with a message naming the field and plant.engine=mujoco
-MUJOCO_ONLY = (
-    "spring",
-    "integrator",
-    "inductance",
-    "friction",
-    "coulomb_friction",
-    "cogging",
-    "current_limit",
-    "actuator_delay",
-)
+__all__ = [
+    "BYTES_PER_SAMPLE",
+    "MAX_SUBSTEPS",
+    "analytic_options",
+    "max_samples",
+    "memory_bytes",
+    "mujoco_only",
+    "read_toml",
+    "sizes",
+    "ude_gains",
+]
 #: most physics steps per control period (plant.timestep against controller.sample_time)
 MAX_SUBSTEPS = 10_000
 #: memory one run needs per control sample (trajectory and metric temporaries; the peak measured
@@ -35,25 +35,40 @@ MAX_SUBSTEPS = 10_000
 BYTES_PER_SAMPLE = 384
 
 
-def analytic_options(plant) -> None:
-    """Reject, for ``plant.engine = 'analytic'``, every ``MUJOCO_ONLY`` field of the PlantConfig
-    ``plant`` that differs from its default (the linear model of eq. 41 would ignore it).
+def mujoco_only() -> tuple[str, ...]:
+    """Return the ``[plant]`` keys only the MuJoCo engine models.
+
+    Its integrator, and the settings of every registered effect declared MuJoCo-only
+    (:func:`udesmc.rig.effects.mujoco_only_settings`).
     """
-    if plant.engine != "analytic":
+    return ("integrator", *effects.mujoco_only_settings())
+
+
+def analytic_options(plant) -> None:
+    """Reject a MuJoCo-only setting on an engine that does not model it.
+
+    For an engine that does not model every effect (``plant.engine = 'analytic'``: its
+    :class:`~udesmc.plants.PlantEntry` says why), every :func:`mujoco_only` key of the PlantConfig
+    ``plant`` that differs from its default is a ConfigError (the engine would ignore it).
+    """
+    from udesmc.plants import PLANTS
+
+    entry = PLANTS.get(plant.engine)
+    if entry is None or entry.lacks_effects is None:
         return
-    defaults = type(plant).__dataclass_fields__
-    for name in MUJOCO_ONLY:
-        value, default = getattr(plant, name), defaults[name].default
+    for name in mujoco_only():
+        value, default = getattr(plant, name), plant.default(name)
         if value != default:
             raise errors.ConfigError(
-                f"plant.{name} = {value!r} is not allowed with plant.engine = 'analytic' (the linear model of "
-                f"eq. 41 has no such effect); allowed: plant.engine=mujoco, or plant.{name} = {default!r}"
+                f"plant.{name} = {value!r} is not allowed with plant.engine = {plant.engine!r} "
+                f"({entry.lacks_effects}); allowed: plant.engine=mujoco, or plant.{name} = {default!r}"
             )
 
 
 def ude_gains(tau: float, k: float) -> None:
-    """Reject a ``controller.tau``, ``controller.k`` pair whose UDE filter gains are not finite
-    (:mod:`udesmc.control.smc`: 1/tau, k/tau, (2 tau k + 1)/tau^2, k/tau^2).
+    """Reject a ``controller.tau``, ``controller.k`` pair whose UDE filter gains are not finite.
+
+    The gains (:mod:`udesmc.control.smc`): 1/tau, k/tau, (2 tau k + 1)/tau^2, k/tau^2.
     """
     tau, k = float(tau), float(k)
     try:
@@ -69,7 +84,7 @@ def ude_gains(tau: float, k: float) -> None:
 
 
 def memory_bytes() -> int:
-    """This machine's physical memory, bytes (``os.sysconf``; 8 GiB where it cannot be read)."""
+    """Return the machine's physical memory, bytes (``os.sysconf``; 8 GiB where it cannot be read)."""
     try:
         return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
     except (ValueError, OSError, AttributeError):
@@ -82,9 +97,10 @@ def max_samples() -> int:
 
 
 def sizes(c) -> None:
-    """Cross-field limits of the TestbedConfig ``c``: a run that fits in memory, a bounded number of physics steps per
-    sample, delays within the run, and signal frequencies below the Nyquist frequency of the
-    steps they are evaluated at.
+    """Check the cross-field limits of the TestbedConfig ``c``.
+
+    A run that fits in memory, a bounded number of physics steps per sample, delays within the
+    run, and signal frequencies below the Nyquist frequency of the steps they are evaluated at.
     """
     T, h, dt = c.run.t_final, c.controller.sample_time, c.plant.timestep
     if h > T:
@@ -130,8 +146,10 @@ def sizes(c) -> None:
 
 
 def read_toml(path, name: str = "--config") -> dict:
-    """The tables of the TOML file ``path``; every way it can fail is one :class:`~udesmc.errors.ConfigError`
-    naming ``name`` and the path (missing, not a file, unreadable, not UTF-8, not TOML, nested too deeply).
+    """Read the tables of the TOML file ``path``.
+
+    Every way it can fail is one :class:`~udesmc.errors.ConfigError` naming ``name`` and the path
+    (missing, not a file, unreadable, not UTF-8, not TOML, nested too deeply).
     """
     text = str(path) if path is not None else ""
     if not text.strip():

@@ -19,98 +19,62 @@ import tomllib
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 
 from udesmc import errors
-from udesmc.rig.parameters import RigParameters
+from udesmc.control.defaults import MODEL_FOLLOWING_DEFAULTS, SMC_DEFAULTS
+from udesmc.control.laws import DISTURBANCE_ORDERS, ESTIMATOR_COMBINES, ESTIMATORS, GATE_VARIABLES, INTEGRATOR_POLICIES
 from udesmc.sensors import SensorConfig
 from udesmc.testbed import checks
 from udesmc.testbed.checks import read_toml
+from udesmc.testbed.plant_config import (
+    PLANT_DEFAULTS,
+    SEC6_UNCERTAINTY,
+    UNCERTAINTY_BOUND,
+    UNCERTAINTY_FACTORS,
+    PlantConfig,
+)
 
-#: 40 % uncertainty of Sec. 6, as scale factors on the true plant's parameters (see PlantConfig)
-SEC6_UNCERTAINTY = {"spring_stiffness": 1.4, "link_inertia": 1.4, "torque_constant": 0.6, "back_emf_constant": 0.6}
-#: the parameters an uncertainty set scales (PlantConfig.uncertainty keys; Sec. 6's four)
-UNCERTAINTY_FACTORS = tuple(SEC6_UNCERTAINTY)
-#: the uncertainty set: every factor in [1 - UNCERTAINTY_BOUND, 1 + UNCERTAINTY_BOUND] (Sec. 6: 40 %)
-UNCERTAINTY_BOUND = 0.4
+__all__ = [
+    "CONTROLLER_DEFAULTS",
+    "PLANT_DEFAULTS",
+    "RENAMED",
+    "SEC6_UNCERTAINTY",
+    "SECTIONS",
+    "TABLES",
+    "UNCERTAINTY_BOUND",
+    "UNCERTAINTY_FACTORS",
+    "ControllerSettings",
+    "DisturbanceConfig",
+    "PlantConfig",
+    "ReferenceConfig",
+    "RunConfig",
+    "SensorConfig",
+    "TestbedConfig",
+    "apply_overrides",
+    "from_dict",
+    "load_toml",
+    "section_keys",
+]
 
-
-@dataclass(frozen=True)
-class PlantConfig:
-    """The simulated rig.
-
-    engine : "mujoco" (the MJCF model, default) or "analytic" (eq. 41, exact ZOH).
-    parameter_set : "paper" (default, Sec. 6) or "quanser" (docs/rig-parameters.md).
-    uncertainty : scale factors of the TRUE plant's parameters against the
-        nominal design model. Default: the 40 % of Sec. 6 read as spring
-        stiffness and link inertia +40 % (a payload; together they keep
-        K_stiff/J_arm, so T and the matching condition, Assumption 1, hold) and
-        motor torque and back-EMF constants -40 % (input gain -40 %, like
-        delta_b = -0.4 b in Sec. 5).
-    spring : "linear" (paper) or "springs" (two tendon springs, nonlinear).
-    voltage_limit : amplifier limit in V (default 10, Quanser's DAC); 0 removes it.
-    timestep : physics step, s (default 1e-4: the controller's sample time).
-    integrator : MuJoCo integrator (default "RK4").
-    inductance : motor inductance L_m (dcmotor) on/off.
-    friction : "none", "coulomb" or "lugre".
-    coulomb_friction : N m at the load shaft for friction = "coulomb" (assumed 0.01).
-    cogging : (amplitude N m at the motor shaft, periods per motor revolution,
-        phase rad) of the dcmotor cogging torque; empty (default) for none.
-    current_limit : A, armature-current limit (0 = none; VoltPAQ: 4.2 A).
-    actuator_delay : s, MuJoCo's native actuator delay (0 = none; exact
-        n-step shift only with integrator "Euler"/"implicitfast").
-    computation_delay_samples : the voltage computed at sample k is applied
-        from sample k + n (a buffer in the loop; 0 = none).
-    """
-
-    engine: str = "mujoco"
-    parameter_set: str = "paper"
-    uncertainty: dict = field(default_factory=lambda: dict(SEC6_UNCERTAINTY))
-    spring: str = "linear"
-    voltage_limit: float = 10.0
-    timestep: float = 1e-4
-    integrator: str = "RK4"
-    inductance: bool = False
-    friction: str = "none"
-    coulomb_friction: float = 0.01
-    cogging: tuple = ()
-    current_limit: float = 0.0
-    actuator_delay: float = 0.0
-    computation_delay_samples: int = 0
-
-    def __post_init__(self):
-        errors.choice("plant.engine", self.engine, ("mujoco", "analytic"))
-        errors.choice("plant.parameter_set", self.parameter_set, ("paper", "quanser"))
-        errors.choice("plant.friction", self.friction, ("none", "coulomb", "lugre"))
-        errors.positive("plant.voltage_limit", self.voltage_limit, allow_zero=True)
-        errors.positive("plant.timestep", self.timestep)
-        errors.positive("plant.actuator_delay", self.actuator_delay, allow_zero=True)
-        errors.positive("plant.coulomb_friction", self.coulomb_friction, allow_zero=True)
-        errors.positive("plant.current_limit", self.current_limit, allow_zero=True)
-        if len(self.cogging) not in (0, 3):
-            raise errors.ConfigError(f"plant.cogging = {list(self.cogging)!r} is not allowed; allowed: [] or 3 numbers")
-        if not isinstance(self.computation_delay_samples, int) or self.computation_delay_samples < 0:
-            raise errors.ConfigError(
-                f"plant.computation_delay_samples = {self.computation_delay_samples!r} is not "
-                "allowed; allowed: an integer >= 0"
-            )
-        if not isinstance(self.uncertainty, dict):
-            raise errors.ConfigError(
-                f"plant.uncertainty = {self.uncertainty!r} is not allowed; allowed: a table of parameter = scale factor"
-            )
-        names = [f.name for f in dataclasses.fields(RigParameters)]
-        for key, val in self.uncertainty.items():
-            errors.choice("plant.uncertainty key", key, names)
-            if isinstance(val, bool) or not isinstance(val, (int, float)):
-                raise errors.ConfigError(
-                    f"plant.uncertainty.{key} = {val!r} is not allowed; allowed: a number (a scale factor > 0)"
-                )
-            errors.positive(f"plant.uncertainty.{key}", val)
-        checks.analytic_options(self)
+#: the testbed's ``[controller]`` defaults: the engine's law and sample time, the built-in laws' keys
+#: (udesmc.control.defaults, where the reasons are) and the free options; ControllerSettings takes its
+#: defaults from here (tests/test_defaults.py fails when they drift apart)
+CONTROLLER_DEFAULTS: typing.Mapping[str, typing.Any] = MappingProxyType(
+    {
+        "law": SMC_DEFAULTS["law"],
+        **MODEL_FOLLOWING_DEFAULTS,
+        "sample_time": SMC_DEFAULTS["sample_time"],
+        "options": MappingProxyType({}),
+    }
+)
 
 
 @dataclass(frozen=True)
 class ControllerSettings:
     """The controller: a built-in law or a user's class (:mod:`udesmc.control.registry`).
+
+    The defaults are :data:`CONTROLLER_DEFAULTS`.
 
     law : a built-in name: "proposed" (eq. 31-32, default), "sat", "sign",
         "ude1", "ude2" (the paper's laws in model-following form), or a
@@ -152,28 +116,28 @@ class ControllerSettings:
         z and e), 2 for "kalman" (docs/estimation.md: why).
     """
 
-    law: str = "proposed"
-    k: float = 5.0
-    tau: float = 1e-3
-    eps: float = 0.0
-    rho: float = 5.0
-    alpha: float = 5.0
-    ude_order: int = 1
-    gate_variable: str = "sigma_star"
-    integrator_policy: str = "freeze"
-    sliding_poles: tuple = (-10.0, -10.0, -10.0)
-    sample_time: float = 1e-4
-    design_model: str = "physical"
-    estimator: str = "measured"
-    estimator_combine: str = "auto"
-    observer_bandwidth: float = 0.0
-    disturbance_rate_bound: float = 0.0
-    disturbance_order: int = 0
-    options: dict = field(default_factory=dict)
+    law: str = CONTROLLER_DEFAULTS["law"]
+    k: float = CONTROLLER_DEFAULTS["k"]
+    tau: float = CONTROLLER_DEFAULTS["tau"]
+    eps: float = CONTROLLER_DEFAULTS["eps"]
+    rho: float = CONTROLLER_DEFAULTS["rho"]
+    alpha: float = CONTROLLER_DEFAULTS["alpha"]
+    ude_order: int = CONTROLLER_DEFAULTS["ude_order"]
+    gate_variable: str = CONTROLLER_DEFAULTS["gate_variable"]
+    integrator_policy: str = CONTROLLER_DEFAULTS["integrator_policy"]
+    sliding_poles: tuple = CONTROLLER_DEFAULTS["sliding_poles"]
+    sample_time: float = CONTROLLER_DEFAULTS["sample_time"]
+    design_model: str = CONTROLLER_DEFAULTS["design_model"]
+    estimator: str = CONTROLLER_DEFAULTS["estimator"]
+    estimator_combine: str = CONTROLLER_DEFAULTS["estimator_combine"]
+    observer_bandwidth: float = CONTROLLER_DEFAULTS["observer_bandwidth"]
+    disturbance_rate_bound: float = CONTROLLER_DEFAULTS["disturbance_rate_bound"]
+    disturbance_order: int = CONTROLLER_DEFAULTS["disturbance_order"]
+    options: dict = field(default_factory=lambda: dict(CONTROLLER_DEFAULTS["options"]))
 
     def __post_init__(self):
+        """Check every field (ConfigError naming the key, its value and what is allowed)."""
         from udesmc.control.registry import BUILTIN
-        from udesmc.control.smc import GATE_VARIABLES, INTEGRATOR_POLICIES
 
         if not (isinstance(self.law, str) and ":" in self.law):
             errors.choice("controller.law", self.law, BUILTIN)
@@ -185,15 +149,14 @@ class ControllerSettings:
         errors.choice("controller.gate_variable", self.gate_variable, GATE_VARIABLES)
         errors.choice("controller.integrator_policy", self.integrator_policy, INTEGRATOR_POLICIES)
         errors.choice("controller.design_model", self.design_model, ("physical", "printed"))
-        from udesmc.estimation import COMBINES, ESTIMATORS
-
         errors.choice("controller.estimator", self.estimator, ESTIMATORS)
-        errors.choice("controller.estimator_combine", self.estimator_combine, COMBINES)
+        errors.choice("controller.estimator_combine", self.estimator_combine, ESTIMATOR_COMBINES)
         errors.positive("controller.observer_bandwidth", self.observer_bandwidth, allow_zero=True)
         errors.positive("controller.disturbance_rate_bound", self.disturbance_rate_bound, allow_zero=True)
-        if self.disturbance_order not in (0, 1, 2):
+        if self.disturbance_order not in DISTURBANCE_ORDERS:
             raise errors.ConfigError(
-                f"controller.disturbance_order = {self.disturbance_order!r} is not allowed; allowed: 0, 1, 2"
+                f"controller.disturbance_order = {self.disturbance_order!r} is not allowed; allowed: "
+                + ", ".join(map(str, DISTURBANCE_ORDERS))
             )
         errors.positive("controller.eps", self.eps, allow_zero=True)
         if len(self.sliding_poles) != 3:
@@ -219,6 +182,7 @@ class ReferenceConfig:
     frequency_rad_s: float = 0.5
 
     def __post_init__(self):
+        """Check every field (ConfigError naming the key, its value and what is allowed)."""
         errors.choice("reference.model", self.model, ("unity_dc", "printed"))
         errors.choice("reference.kind", self.kind, ("step", "square", "sinusoidal", "zero"))
         errors.finite("reference.amplitude", self.amplitude)
@@ -234,6 +198,7 @@ class DisturbanceConfig:
     frequency_rad_s: float = 1.0
 
     def __post_init__(self):
+        """Check every field (ConfigError naming the key, its value and what is allowed)."""
         from udesmc.signals import KINDS
 
         errors.choice("disturbance.kind", self.kind, KINDS)
@@ -262,6 +227,7 @@ class RunConfig:
     deflection_gain: float = 100.0
 
     def __post_init__(self):
+        """Check every field (ConfigError naming the key, its value and what is allowed)."""
         errors.positive("run.t_final", self.t_final)
         errors.positive("run.record_rate_hz", self.record_rate_hz, allow_zero=True)
         errors.positive("run.scene_rate_hz", self.scene_rate_hz)
@@ -289,10 +255,16 @@ class TestbedConfig:
     run: RunConfig = field(default_factory=RunConfig)
 
     def __post_init__(self):
+        """Check every field (ConfigError naming the key, its value and what is allowed)."""
         checks.sizes(self)
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        """Return the whole scenario as plain data (nested dicts by section, every key's value)."""
+        return {
+            f.name: section.to_dict() if isinstance(section, PlantConfig) else dataclasses.asdict(section)
+            for f in dataclasses.fields(self)
+            for section in (getattr(self, f.name),)
+        }
 
 
 SECTIONS = {f.name: f.type for f in dataclasses.fields(TestbedConfig)}
@@ -311,11 +283,18 @@ def _section_class(name: str):
     }[name]
 
 
+def section_keys(section) -> list[str]:
+    """Return the keys of a section (its class or an instance).
+
+    The dataclass fields, or for ``[plant]`` :meth:`PlantConfig.keys` (its own keys, the model's
+    and every registered effect's).
+    """
+    cls = section if isinstance(section, type) else type(section)
+    return cls.keys() if cls is PlantConfig else [f.name for f in dataclasses.fields(cls)]
+
+
 def _all_keys() -> list[str]:
-    keys = []
-    for sec in SECTIONS:
-        keys += [f"{sec}.{f.name}" for f in dataclasses.fields(_section_class(sec))]
-    return keys
+    return [f"{sec}.{key}" for sec in SECTIONS for key in section_keys(_section_class(sec))]
 
 
 def _unknown(key: str) -> errors.ConfigError:
@@ -355,7 +334,7 @@ def _coerce(key: str, value, default):
 
 
 def from_dict(data: dict, base: TestbedConfig | None = None) -> TestbedConfig:
-    """A config from nested dicts (TOML tables) over ``base`` (default: the defaults)."""
+    """Make a config from nested dicts (TOML tables) over ``base`` (default: the defaults)."""
     base = base or TestbedConfig()
     sections = {}
     for sec, values in data.items():
@@ -364,7 +343,7 @@ def from_dict(data: dict, base: TestbedConfig | None = None) -> TestbedConfig:
         if not isinstance(values, dict):
             raise errors.ConfigError(f"[{sec}] must be a table of keys, got {values!r}")
         current = getattr(base, sec)
-        fields = {f.name: f for f in dataclasses.fields(current)}
+        fields = set(section_keys(current))
         changes = {}
         for key, value in values.items():
             if key not in fields:
@@ -396,8 +375,10 @@ def load_toml(path) -> TestbedConfig:
 
 
 def apply_overrides(config: TestbedConfig, assignments: typing.Sequence[str]) -> TestbedConfig:
-    """Apply ``section.key=value`` strings; values are parsed as TOML values
-    (``controller.tau=0.01``, ``controller.law="sat"`` or ``controller.law=sat``).
+    """Apply ``section.key=value`` strings to ``config``.
+
+    Values are parsed as TOML values (``controller.tau=0.01``, ``controller.law="sat"`` or
+    ``controller.law=sat``).
     """
     data: dict = {}
     for item in assignments:
