@@ -25,7 +25,7 @@ from udesmc.estimation import COMBINES, ESTIMATORS, WITH_E, levant, observer, ru
 from udesmc.estimation.estimated import EstimatedController
 from udesmc.rig import analytic
 
-__all__ = ["DEFAULT_RESOLUTION", "EstimatorSettings", "resolved", "wrap"]
+__all__ = ["DEFAULT_RESOLUTION", "EstimatorSettings", "estimator_settings", "resolved", "wrap"]
 
 #: the disturbance model of each estimator when controller.disturbance_order = 0: the ESO of the issue has z and e
 #: as its states; the Kalman filter models d' as well (docs/estimation.md: a constant-e model leaves an error
@@ -81,6 +81,28 @@ class EstimatorSettings:
                 f"controller.estimator_combine = {self.combine!r} is not allowed with controller.estimator = "
                 "'levant' (the differentiator has no estimate of e); allowed: 'auto', 'feed'"
             )
+
+
+def estimator_settings(configs) -> EstimatorSettings:
+    """Return the estimator of a batch of testbed configs (``controller.estimator`` and its knobs).
+
+    It is designed for the scenario's encoder resolution and noise (q_eff^2/12 = q^2/12 + noise_std^2; the
+    rig's 4096 counts when the encoders are ideal), its amplifier limit and its computation delay.
+    """
+    cfg = configs[0]
+    c, s = cfg.controller, cfg.sensors
+    q = 2 * np.pi / s.encoder_counts if s.encoder_counts else DEFAULT_RESOLUTION
+    return EstimatorSettings(
+        name=c.estimator,
+        combine=c.estimator_combine,
+        bandwidths=tuple(x.controller.observer_bandwidth for x in configs),
+        rate_bounds=tuple(x.controller.disturbance_rate_bound for x in configs),
+        order=c.disturbance_order,
+        resolution=float(np.sqrt(q * q + 12.0 * s.noise_std_rad**2)),
+        voltage_limit=cfg.plant.voltage_limit,
+        delay=cfg.plant.computation_delay_samples,
+        disturbance=abs(cfg.disturbance.amplitude),
+    )
 
 
 def _per_run(values, batch: int, name: str) -> np.ndarray:

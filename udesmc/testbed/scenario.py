@@ -21,7 +21,7 @@ from udesmc.control import model_following
 from udesmc.control.guard import build_controller
 from udesmc.control.model_following import TAU_LAYER, Design
 from udesmc.control.protocol import ControllerContext
-from udesmc.estimation.setup import DEFAULT_RESOLUTION, EstimatorSettings, wrap
+from udesmc.estimation.setup import estimator_settings, wrap
 from udesmc.rig import analytic
 from udesmc.rig.options import ModelOptions
 from udesmc.rig.parameters import RigParameters
@@ -169,28 +169,6 @@ def controller_context(configs: list[TestbedConfig], reference) -> ControllerCon
         options=dict(getattr(cfg.controller, "options", {}) or {}),
         run_settings=settings,
         physics_timestep=cfg.plant.timestep,
-    )
-
-
-def estimator_settings(configs: list[TestbedConfig]) -> EstimatorSettings:
-    """Return the estimator of a batch (``controller.estimator`` and its knobs).
-
-    It is designed for the scenario's encoder resolution and noise (q_eff^2/12 = q^2/12 + noise_std^2; the
-    rig's 4096 counts when the encoders are ideal), its amplifier limit and its computation delay.
-    """
-    cfg = configs[0]
-    c, s = cfg.controller, cfg.sensors
-    q = 2 * np.pi / s.encoder_counts if s.encoder_counts else DEFAULT_RESOLUTION
-    return EstimatorSettings(
-        name=c.estimator,
-        combine=c.estimator_combine,
-        bandwidths=tuple(x.controller.observer_bandwidth for x in configs),
-        rate_bounds=tuple(x.controller.disturbance_rate_bound for x in configs),
-        order=c.disturbance_order,
-        resolution=float(np.sqrt(q * q + 12.0 * s.noise_std_rad**2)),
-        voltage_limit=cfg.plant.voltage_limit,
-        delay=cfg.plant.computation_delay_samples,
-        disturbance=abs(cfg.disturbance.amplitude),
     )
 
 
