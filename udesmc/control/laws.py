@@ -63,8 +63,9 @@ ESTIMATORS_WITH_E = ("eso", "kalman")
 #: the values of ``controller.estimator_combine``: how a built-in law uses the estimator's e_hat; the first is
 #: the default
 ESTIMATOR_COMBINES = ("auto", "replace", "feed", "both")
-#: the values of ``controller.disturbance_order``: the estimator's own model (0), e' = 0 (1), e'' = 0 (2)
-DISTURBANCE_ORDERS = (0, 1, 2)
+#: the values of ``controller.disturbance_order``: the estimator's own model (0), e' = 0 (1), e'' = 0 (2),
+#: e''' = 0 (3)
+DISTURBANCE_ORDERS = (0, 1, 2, 3)
 #: the signals an estimator adds to its law's, each (N,) per step: its z_hat (y and its first three
 #: derivatives) and e_hat (the last one only for ``ESTIMATORS_WITH_E``)
 ESTIMATOR_SIGNALS = ("est_y", "est_y_dot", "est_y_ddot", "est_y_dddot", "est_e")

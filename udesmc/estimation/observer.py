@@ -76,18 +76,18 @@ class ObserverDesign:
 
 
 def _extended(A, b, order: int = 1):
-    """Append a matched input e (or d) to the model (A, b).
+    """Append a matched input e (or d) and its first ``order`` - 1 derivatives to the model (A, b).
 
-    ``order`` 1: e constant, [[A, b], [0, 0]] and [b; 0]; 2: e' constant,
-    [[A, b, 0], [0, 0, 1], [0, 0, 0]] and [b; 0; 0].
+    ``order`` 1: e constant, [[A, b], [0, 0]] and [b; 0]; 2: e' constant, [[A, b, 0], [0, 0, 1],
+    [0, 0, 0]] and [b; 0; 0]; 3: e'' constant (a chain of ``order`` integrators behind e).
     """
-    if order not in (1, 2):
-        raise errors.ConfigError(f"disturbance model order = {order!r} is not allowed; allowed: 1, 2")
+    if order not in (1, 2, 3):
+        raise errors.ConfigError(f"disturbance model order = {order!r} is not allowed; allowed: 1, 2, 3")
     n = A.shape[0]
     Ae = np.zeros((n + order, n + order))
     Ae[:n, :n], Ae[:n, n] = A, b
-    if order == 2:
-        Ae[n, n + 1] = 1.0
+    for j in range(order - 1):
+        Ae[n + j, n + j + 1] = 1.0
     Be = np.zeros(n + order)
     Be[:n] = b
     return Ae, Be
