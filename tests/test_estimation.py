@@ -9,6 +9,7 @@ from udesmc import errors, jit
 from udesmc.control.model_following import ModelFollowingSMC
 from udesmc.estimation import estimated, levant, linear, observer, rule, split_law
 from udesmc.estimation.estimated import EstimatedController
+from udesmc.lti import zoh
 from udesmc.rig import analytic
 from udesmc.rig.parameters import RigParameters
 from udesmc.testbed import config as cfgmod
@@ -36,7 +37,7 @@ def _eso(h, w, order=1):
 
 
 # --------------------------------------------------------------------------------------------- ESO
-@pytest.mark.parametrize("order", [1, 2])
+@pytest.mark.parametrize("order", [1, 2, 3])
 @pytest.mark.parametrize("h,w", [(1e-3, 20.0), (1e-3, 73.0), (2e-3, 70.0), (1e-4, 300.0)])
 def test_eso_error_dynamics_have_every_pole_at_exp_minus_w_h(h, w, order):
     """The characteristic polynomial of Phi - Phi M C is (z - exp(-w h))^n, coefficient by coefficient, and
@@ -74,6 +75,36 @@ def test_eso_estimates_a_constant_lumped_uncertainty_without_error():
         observer.predict(st, np.array([u]))
         xe = d.Phi @ xe + d.Gam * u
     assert st.ehat[0] == pytest.approx(e_true, abs=1e-9)
+
+
+@pytest.mark.parametrize("order", [2, 3])
+def test_the_generalised_eso_tracks_a_polynomial_uncertainty_of_its_order_without_error(order):
+    """With e'' = 0 (order 2) or e''' = 0 (order 3) in its model the ESO follows a ramp or a parabola of e
+    with no steady error; one order lower it lags (the constant-e ESO lags a ramp by 5 e'/w, which the law's
+    compliance turns into tracking error: docs/estimation.md)."""
+    h, w = 1e-3, 40.0
+    Az, Bz = analytic.phase_variable_model(NOMINAL)
+    T_inv = np.linalg.inv(analytic.phase_variable_transform(NOMINAL))
+    Ae, Be = observer._extended(Az, Bz[:, 0], order)
+    Phi_world, Gam_world = zoh(Ae, Be, h)  # the world: e a polynomial of degree order - 1
+
+    def final_error(model_order):
+        st = observer.new_observer_state([_eso(h, w, model_order)], np.array([[1.0], [1.0], [0.0], [0.0]]), 1, 0.0, 0)
+        xe = np.zeros(4 + order)
+        xe[4 : 4 + order] = [0.3, 2.5, -1.2][:order]  # e = 0.3 V + 2.5 V/s t (- 0.6 V/s^2 t^2)
+        for k in range(4000):
+            u = 0.5 * math.sin(0.01 * k)
+            x = T_inv @ xe[:4]
+            observer.observe(st, np.array([[x[0], x[1], 0.0, 0.0]]))
+            err = st.ehat[0] - xe[4]
+            observer.predict(st, np.array([u]))
+            xe = Phi_world @ xe + Gam_world * u
+        return err, xe[4]
+
+    err, e_end = final_error(order)
+    assert abs(err) <= 1e-6 * max(1.0, abs(e_end))
+    lag, _ = final_error(order - 1)
+    assert abs(lag) > 1e-3
 
 
 # ------------------------------------------------------------------------------------------ Kalman
@@ -329,6 +360,24 @@ def test_the_rule_takes_the_fastest_eso_within_the_noise_budget():
         return rule.observer_noise(_eso(h, bandwidth), rule.select_matrix("eso"), NOMINAL, law, h, Q_RIG)["above"]
 
     assert noise(w) <= budget < noise(1.01 * w)
+
+
+@pytest.mark.parametrize("h", [1e-3, 2e-3])
+def test_the_separation_rule_is_the_fixed_point_of_the_noise_budget_and_the_ratio(h):
+    """w_c = w_o / N, and w_o is the fastest ESO whose noise with the law at w_o / N fits the budget (the
+    attempt of docs/estimation.md)."""
+    ratio, order = 2.5, 2
+    w_o, w_c = rule.separated_bandwidths(NOMINAL, h, Q_RIG, ratio, order)
+    assert w_c == pytest.approx(w_o / ratio, rel=1e-12)
+    budget = rule.NOISE_SHARE * 0.1
+
+    def noise(w):
+        law = rule.law_part(NOMINAL, "proposed", "replace", h, 5.0, 1e-3, 5.0, 0.0, (-w / ratio,) * 3)
+        return rule.observer_noise(_eso(h, w, order), rule.select_matrix("eso"), NOMINAL, law, h, Q_RIG)["above"]
+
+    assert noise(w_o) <= budget < noise(1.01 * w_o)
+    # the stiffer law takes its share of the budget: the observer is slower than the rule's at the paper's gains
+    assert w_o < rule.eso_bandwidth(NOMINAL, h, Q_RIG, order=order)
 
 
 def test_the_sec6_plant_is_what_the_linear_check_closes_the_loop_on():

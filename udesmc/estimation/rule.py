@@ -48,6 +48,7 @@ __all__ = [
     "law_part",
     "levant_bound",
     "observer_noise",
+    "separated_bandwidths",
 ]
 
 #: share of the status rule's floor (0.1 V RMS above 20 Hz) the predicted quantisation noise may take
@@ -226,3 +227,52 @@ def kalman_for(nominal: RigParameters, h: float, resolution: float, rate_bound: 
     """Return the Kalman design of ``nominal`` (:func:`udesmc.estimation.observer.kalman_design`)."""
     A, B = analytic.theta_alpha_model(nominal)
     return kalman_design(A, B[:, 0], analytic.phase_variable_transform(nominal), h, resolution, rate_bound, order)
+
+
+def separated_bandwidths(
+    nominal: RigParameters,
+    h: float,
+    resolution: float,
+    ratio: float,
+    order: int = 2,
+    k: float = 5.0,
+    tau: float = 1e-3,
+    rho: float = 5.0,
+    design_model: str = "physical",
+    delay: int = 0,
+    share: float = NOISE_SHARE,
+) -> tuple[float, float]:
+    """Return (w_o, w_c) of ADRC's separation rule with the noise budget (``docs/estimation.md``, "what was tried").
+
+    The sliding poles sit at -w_c = -w_o / ``ratio`` (triple) and w_o is the fastest ESO (disturbance model
+    ``order``) whose predicted quantisation noise above 20 Hz, for the law at w_c with reaching gain ``k``,
+    stays within ``share`` of the status rule's floor: the fixed point of :func:`eso_bandwidth` and the
+    separation. The noise grows with w_o both through the observer and through the law's gains, so the
+    largest such w_o is found by bisection (to 1e-9 relative).
+    """
+    errors.positive("sample_time", h)
+    errors.positive("encoder resolution", resolution)
+    errors.positive("separation ratio", ratio)
+    budget = share * metrics.StatusRule().hf_rms_floor_volts
+    Az, Bz = analytic.phase_variable_model(nominal, variant=design_model)
+    T = analytic.phase_variable_transform(nominal)
+    sel = select_matrix("eso")
+
+    def within(w):
+        poles = (-w / ratio,) * 3
+        law_lin = law_part(nominal, "proposed", "replace", h, k, tau, rho, 0.0, poles, design_model)
+        d = eso_design(Az, Bz[:, 0], T, h, w, order)
+        return observer_noise(d, sel, nominal, law_lin, h, resolution, delay)["above"] <= budget
+
+    lo, hi = 5.0, MAX_WH / h
+    if not within(lo):
+        raise errors.ConfigError(
+            f"separation ratio = {ratio!r}: no ESO bandwidth from {lo:g} rad/s keeps the predicted quantisation "
+            f"noise below {budget:g} V above {HF_CUTOFF_HZ:g} Hz (h = {h:g} s); allowed: a larger ratio"
+        )
+    if within(hi):
+        return float(hi), float(hi / ratio)
+    for _ in range(40):
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if within(mid) else (lo, mid)
+    return float(lo), float(lo / ratio)
