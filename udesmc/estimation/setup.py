@@ -47,8 +47,8 @@ class EstimatorSettings:
         L = q w^4 (0: :func:`udesmc.estimation.rule.levant_bound`).
     rate_bounds : per run, V/s (0: ``rule.DEFAULT_RATE_BOUND``): the Kalman filter's bound on |d'|.
     resolution : rad, the encoder resolution q the estimator is designed for (noise q^2/12).
-    order : the disturbance model (1: e constant; 2: e' constant; 0: the estimator's default,
-        ``DEFAULT_ORDER``).
+    order : the disturbance model (1: e constant; 2: e' constant; 3: e'' constant; 0: the estimator's
+        default, ``DEFAULT_ORDER``).
     voltage_limit : V (0: none); delay : samples, the computation delay of the loop.
     disturbance : V, the bound on the matched disturbance used by the differentiator's default L.
     """

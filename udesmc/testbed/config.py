@@ -110,10 +110,11 @@ class ControllerSettings:
     observer_bandwidth : rad/s; 0 (default) means the design rule of
         udesmc.estimation.rule (the ESO's poles at -w; the differentiator's L = q w^4).
     disturbance_rate_bound : the Kalman filter's bound on the rate of its last disturbance
-        state (|d''| in V/s^2 for disturbance_order 2, |d'| in V/s for 1); 0 (default) means 20.
+        state (|d''| in V/s^2 for disturbance_order 2, |d'| in V/s for 1, |d'''| in V/s^3 for 3); 0
+        (default) means 20.
     disturbance_order : the estimator's model of the lumped uncertainty: 1 (constant, e' = 0),
-        2 (ramp, e'' = 0); 0 (default) means the estimator's own: 1 for "eso" (its states are
-        z and e), 2 for "kalman" (docs/estimation.md: why).
+        2 (ramp, e'' = 0), 3 (parabola, e''' = 0); 0 (default) means the estimator's own: 1 for
+        "eso" (its states are z and e), 2 for "kalman" (docs/estimation.md: why).
     """
 
     law: str = CONTROLLER_DEFAULTS["law"]
