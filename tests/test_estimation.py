@@ -254,7 +254,7 @@ def test_a_plugin_receives_x_hat_as_y_and_the_whole_estimate_in_its_context(monk
         (['controller.estimator_combine="sideways"'], "controller.estimator_combine = 'sideways' is not allowed"),
         (["controller.estimator=levant", 'controller.estimator_combine="replace"'], "has no estimate of e"),
         (["controller.law=lqr", "controller.estimator=eso", 'controller.estimator_combine="replace"'], "lqr"),
-        (["controller.disturbance_order=3"], "controller.disturbance_order = 3 is not allowed"),
+        (["controller.disturbance_order=4"], "controller.disturbance_order = 4 is not allowed; allowed: 0, 1, 2, 3"),
         (["controller.observer_bandwidth=-1"], "controller.observer_bandwidth"),
     ],
 )
