@@ -102,6 +102,7 @@ nav:
       - The status rule: status-rule.md
       - Real rig's sensor chain: rig-sensor-chain.md
       - Calibrating to a rig: identification.md
+      - Estimators on the rig chain: estimation.md
       - Reports and figures: reports.md
   - Model and paper:
       - Rig parameters: rig-parameters.md

@@ -13,7 +13,9 @@ import dataclasses
 import pytest
 
 import udesmc.config
+from udesmc import estimation
 from udesmc.control import defaults, laws, model_following, registry, smc, smc_kernel
+from udesmc.estimation import estimated
 from udesmc.rig import effects
 from udesmc.rig.options import MODEL_TIMESTEP, ModelOptions
 from udesmc.testbed import config as cfgmod
@@ -124,6 +126,10 @@ def test_the_tables_are_read_only():
         ("LAWS", (smc.LAWS, smc_kernel.LAWS, registry.SMC_LAWS)),
         ("SAT_READINGS", (smc.SAT_READINGS, smc_kernel.SAT_READINGS)),
         ("SIGNALS", (smc.SIGNALS, smc_kernel.SIGNAL_ROWS)),
+        ("ESTIMATOR_SIGNALS", (estimated.ESTIMATE_SIGNALS,)),
+        ("ESTIMATORS", (estimation.ESTIMATORS,)),
+        ("ESTIMATOR_COMBINES", (estimation.COMBINES,)),
+        ("ESTIMATORS_WITH_E", (estimation.WITH_E,)),
         ("GATE_VARIABLES", (smc.GATE_VARIABLES,)),
         ("INTEGRATOR_POLICIES", (smc.INTEGRATOR_POLICIES,)),
     ],
@@ -146,6 +152,7 @@ def test_every_built_in_law_has_its_class_and_its_recording_entity():
         cls = registry.controller_class(law)
         assert cls.law == law and cls.__name__ == laws.LAW_CLASSES[law]
     assert set(scenario.SMC_SIGNAL_ENTITIES) == set(laws.SIGNALS)
+    assert set(scenario.ESTIMATOR_SIGNAL_ENTITIES) == set(laws.ESTIMATOR_SIGNALS)
 
 
 def test_the_reference_at_many_times_is_one_function():

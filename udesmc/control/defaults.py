@@ -8,7 +8,9 @@ without importing the laws.
 
 * :data:`SMC_DEFAULTS`: the sliding-mode engine, :class:`udesmc.control.smc.ControllerConfig`.
 * :data:`MODEL_FOLLOWING_DEFAULTS`: the ``[controller]`` keys the built-in laws read per run
-  (:class:`udesmc.control.model_following.ModelFollowingSMC`), derived from the engine's table.
+  (:class:`udesmc.control.model_following.ModelFollowingSMC`), derived from the engine's table,
+  and those of the estimator in front of the law, :data:`ESTIMATOR_DEFAULTS`
+  (:class:`udesmc.estimation.setup.EstimatorSettings`).
 * The testbed's ``[controller]`` table, :data:`udesmc.testbed.config.CONTROLLER_DEFAULTS`, is
   derived from these two (the law and the sample time from the engine, the rest from the
   model-following table).
@@ -28,12 +30,14 @@ from collections.abc import Mapping
 from types import MappingProxyType
 from typing import Any
 
-__all__ = ["EPS_RULE", "MODEL_FOLLOWING_DEFAULTS", "SMC_DEFAULTS", "TAU_LAYER"]
+__all__ = ["EPS_RULE", "ESTIMATOR_DEFAULTS", "MODEL_FOLLOWING_DEFAULTS", "RULE", "SMC_DEFAULTS", "TAU_LAYER"]
 
 #: s: the layer-width rule's reference time constant (eps = EPS_RULE means rho TAU_LAYER (s b)^2)
 TAU_LAYER = 1e-3
 #: the ``controller.eps`` that asks for the layer-width rule instead of a width
 EPS_RULE = 0.0
+#: an estimator knob's value that asks for its design rule (docs/estimation.md) instead of a number
+RULE = 0.0
 
 #: the engine's defaults (:class:`udesmc.control.smc.ControllerConfig`; units there)
 SMC_DEFAULTS: Mapping[str, Any] = MappingProxyType(
@@ -54,6 +58,20 @@ SMC_DEFAULTS: Mapping[str, Any] = MappingProxyType(
     }
 )
 
+#: the ``[controller]`` keys of the estimator in front of a law (:mod:`udesmc.estimation.setup`,
+#: ``docs/estimation.md``): "measured" (the sensors' output), how a built-in law uses e_hat ("auto"), and
+#: ``RULE`` for the observer bandwidth (the design rule), the Kalman filter's rate bound (20) and the
+#: disturbance model (the estimator's own: 1 for the ESO, 2 for the Kalman filter)
+ESTIMATOR_DEFAULTS: Mapping[str, Any] = MappingProxyType(
+    {
+        "estimator": "measured",
+        "estimator_combine": "auto",
+        "observer_bandwidth": RULE,
+        "disturbance_rate_bound": RULE,
+        "disturbance_order": 0,
+    }
+)
+
 #: the ``[controller]`` keys the built-in laws read per run: the engine's gains and options, except
 #: ``eps = EPS_RULE`` (the rule), and the design's sliding poles and design model
 MODEL_FOLLOWING_DEFAULTS: Mapping[str, Any] = MappingProxyType(
@@ -63,5 +81,6 @@ MODEL_FOLLOWING_DEFAULTS: Mapping[str, Any] = MappingProxyType(
         **{key: SMC_DEFAULTS[key] for key in ("rho", "alpha", "ude_order", "gate_variable", "integrator_policy")},
         "sliding_poles": (-10.0, -10.0, -10.0),
         "design_model": "physical",
+        **ESTIMATOR_DEFAULTS,
     }
 )

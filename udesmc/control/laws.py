@@ -3,8 +3,9 @@
 Every other module takes these tuples from here: the controller
 (:mod:`udesmc.control.smc`), its per-sample kernel (:mod:`udesmc.control.smc_kernel`,
 whose integer codes are the positions in these tuples), the controller registry
-(:mod:`udesmc.control.registry`) and the configuration's checks. What each law and
-option means: ``docs/control-laws.md``.
+(:mod:`udesmc.control.registry`), the estimators (:mod:`udesmc.estimation`) and the
+configuration's checks. What each law and option means: ``docs/control-laws.md``; the
+estimators: ``docs/estimation.md``.
 """
 
 from __future__ import annotations
@@ -12,6 +13,11 @@ from __future__ import annotations
 __all__ = [
     "BRANCH_INSIDE",
     "BRANCH_OUTSIDE",
+    "DISTURBANCE_ORDERS",
+    "ESTIMATORS",
+    "ESTIMATORS_WITH_E",
+    "ESTIMATOR_SIGNALS",
+    "ESTIMATOR_COMBINES",
     "GATE_VARIABLES",
     "INTEGRATOR_POLICIES",
     "LAWS",
@@ -50,3 +56,16 @@ SIGNALS = ("sigma", "sigma_star", "u_eq", "u_n", "e_hat", "branch")
 BRANCH_INSIDE = 0
 #: the discontinuous branch -rho sgn(.)
 BRANCH_OUTSIDE = 1
+#: the values of ``controller.estimator``: what a law receives (docs/estimation.md); the first is the default
+ESTIMATORS = ("measured", "eso", "kalman", "levant")
+#: the estimators with an estimate of the lumped uncertainty e
+ESTIMATORS_WITH_E = ("eso", "kalman")
+#: the values of ``controller.estimator_combine``: how a built-in law uses the estimator's e_hat; the first is
+#: the default
+ESTIMATOR_COMBINES = ("auto", "replace", "feed", "both")
+#: the values of ``controller.disturbance_order``: the estimator's own model (0), e' = 0 (1), e'' = 0 (2),
+#: e''' = 0 (3)
+DISTURBANCE_ORDERS = (0, 1, 2, 3)
+#: the signals an estimator adds to its law's, each (N,) per step: its z_hat (y and its first three
+#: derivatives) and e_hat (the last one only for ``ESTIMATORS_WITH_E``)
+ESTIMATOR_SIGNALS = ("est_y", "est_y_dot", "est_y_ddot", "est_y_dddot", "est_e")

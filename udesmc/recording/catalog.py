@@ -207,6 +207,22 @@ SERIES: dict[str, SeriesSpec] = {
         step=True,
     ),
 }
+#: the phase variables and the lumped uncertainty, true and estimated (recorded with controller.estimator
+#: other than "measured"): key stem, symbol, unit, meaning
+_ESTIMATED = (
+    ("y", "y", "rad", "link angle y = theta + alpha"),
+    ("y_dot", "y′", "rad/s", "y', the second phase variable"),
+    ("y_ddot", "y″", "rad/s^2", "y'', the third phase variable"),
+    ("y_dddot", "y‴", "rad/s^3", "y''', the fourth phase variable"),
+    ("e", "e", "V", "lumped uncertainty e (matched, in volts)"),
+)
+for _stem, _sym, _unit, _meaning in _ESTIMATED:
+    SERIES[f"estimation/{_stem}"] = SeriesSpec(
+        f"{_sym}, true ({_unit})", _unit, f"{_meaning} of the plant, true (the simulator's)", (44, 160, 44), 4.0
+    )
+    SERIES[f"estimation/{_stem}_hat"] = SeriesSpec(
+        f"{_sym}, estimated ({_unit})", _unit, f"{_meaning}: the estimator's estimate", (214, 39, 40)
+    )
 
 #: the states of control/branch: value -> (label, colour); the value is the code of eq. 32's branch
 STATE_LABELS: dict[str, tuple[str, tuple[int, int, int]]] = {
@@ -236,6 +252,7 @@ GROUPS = {
     "identify_theta": "servo angle θ: measured against the replayed models",
     "identify_alpha": "link deflection α: measured against the replayed models",
     "identify_input": "the record's voltage and the windows",
+    "estimation": "what does the estimator see? (true and estimated)",
 }
 
 
@@ -306,6 +323,12 @@ VIEWS: tuple[ViewSpec, ...] = (
     ViewSpec("measured voltage (V)", ("identify/voltage",), "identify_input", 0),
     ViewSpec(
         "windows: training (fitted) and validation (held out)", ("identify/window",), "identify_input", 1, "state"
+    ),
+    *(
+        ViewSpec(
+            f"{sym}: true and estimated ({unit})", (f"estimation/{stem}", f"estimation/{stem}_hat"), "estimation", i
+        )
+        for i, (stem, sym, unit, _) in enumerate(_ESTIMATED)
     ),
 )
 

@@ -23,7 +23,7 @@ from types import MappingProxyType
 
 from udesmc import errors
 from udesmc.control.defaults import MODEL_FOLLOWING_DEFAULTS, SMC_DEFAULTS
-from udesmc.control.laws import GATE_VARIABLES, INTEGRATOR_POLICIES
+from udesmc.control.laws import DISTURBANCE_ORDERS, ESTIMATOR_COMBINES, ESTIMATORS, GATE_VARIABLES, INTEGRATOR_POLICIES
 from udesmc.sensors import SensorConfig
 from udesmc.testbed import checks
 from udesmc.testbed.checks import read_toml
@@ -101,6 +101,20 @@ class ControllerSettings:
         2.4 rad/s, and below the link mode, 25 rad/s).
     sample_time : controller sample time, s (default 1e-4: tau/10 at 1 ms).
     design_model : "physical" (input gain 17622) or "printed" (eq. 47 as printed).
+    estimator : what the law receives (docs/estimation.md): "measured" (default: the
+        sensors' output), "eso" (extended state observer on y), "kalman" (steady-state
+        Kalman filter on both encoders) or "levant" (Levant's differentiator of y).
+    estimator_combine : how a built-in law uses the estimator's e_hat: "auto" (default:
+        "replace" where the estimator has one and the law takes it, else "feed"),
+        "replace" (in place of the UDE's term), "feed" (x_hat only), "both".
+    observer_bandwidth : rad/s; 0 (default) means the design rule of
+        udesmc.estimation.rule (the ESO's poles at -w; the differentiator's L = q w^4).
+    disturbance_rate_bound : the Kalman filter's bound on the rate of its last disturbance
+        state (|d''| in V/s^2 for disturbance_order 2, |d'| in V/s for 1, |d'''| in V/s^3 for 3); 0
+        (default) means 20.
+    disturbance_order : the estimator's model of the lumped uncertainty: 1 (constant, e' = 0),
+        2 (ramp, e'' = 0), 3 (parabola, e''' = 0); 0 (default) means the estimator's own: 1 for
+        "eso" (its states are z and e), 2 for "kalman" (docs/estimation.md: why).
     """
 
     law: str = CONTROLLER_DEFAULTS["law"]
@@ -115,6 +129,11 @@ class ControllerSettings:
     sliding_poles: tuple = CONTROLLER_DEFAULTS["sliding_poles"]
     sample_time: float = CONTROLLER_DEFAULTS["sample_time"]
     design_model: str = CONTROLLER_DEFAULTS["design_model"]
+    estimator: str = CONTROLLER_DEFAULTS["estimator"]
+    estimator_combine: str = CONTROLLER_DEFAULTS["estimator_combine"]
+    observer_bandwidth: float = CONTROLLER_DEFAULTS["observer_bandwidth"]
+    disturbance_rate_bound: float = CONTROLLER_DEFAULTS["disturbance_rate_bound"]
+    disturbance_order: int = CONTROLLER_DEFAULTS["disturbance_order"]
     options: dict = field(default_factory=lambda: dict(CONTROLLER_DEFAULTS["options"]))
 
     def __post_init__(self):
@@ -131,6 +150,15 @@ class ControllerSettings:
         errors.choice("controller.gate_variable", self.gate_variable, GATE_VARIABLES)
         errors.choice("controller.integrator_policy", self.integrator_policy, INTEGRATOR_POLICIES)
         errors.choice("controller.design_model", self.design_model, ("physical", "printed"))
+        errors.choice("controller.estimator", self.estimator, ESTIMATORS)
+        errors.choice("controller.estimator_combine", self.estimator_combine, ESTIMATOR_COMBINES)
+        errors.positive("controller.observer_bandwidth", self.observer_bandwidth, allow_zero=True)
+        errors.positive("controller.disturbance_rate_bound", self.disturbance_rate_bound, allow_zero=True)
+        if self.disturbance_order not in DISTURBANCE_ORDERS:
+            raise errors.ConfigError(
+                f"controller.disturbance_order = {self.disturbance_order!r} is not allowed; allowed: "
+                + ", ".join(map(str, DISTURBANCE_ORDERS))
+            )
         errors.positive("controller.eps", self.eps, allow_zero=True)
         if len(self.sliding_poles) != 3:
             raise errors.ConfigError(

@@ -21,6 +21,7 @@ from udesmc.control import model_following
 from udesmc.control.guard import build_controller
 from udesmc.control.model_following import TAU_LAYER, Design
 from udesmc.control.protocol import ControllerContext
+from udesmc.estimation.setup import estimator_settings, wrap
 from udesmc.rig import analytic
 from udesmc.rig.options import ModelOptions
 from udesmc.rig.parameters import RigParameters
@@ -33,6 +34,7 @@ from udesmc.testbed.results import ChatterMetrics, ResponseMetrics, RunMetrics, 
 
 __all__ = [
     "CHATTER_WINDOW_START",
+    "ESTIMATOR_SIGNAL_ENTITIES",
     "HF_CUTOFF_HZ",
     "MIN_SAMPLES",
     "PER_RUN",
@@ -72,6 +74,8 @@ PER_RUN = {
     ("controller", "gate_variable"),
     ("controller", "integrator_policy"),
     ("controller", "ude_order"),
+    ("controller", "observer_bandwidth"),
+    ("controller", "disturbance_rate_bound"),
 }
 
 
@@ -195,8 +199,13 @@ def build(
             f"{MIN_SAMPLES - 1} controller samples ({(MIN_SAMPLES - 1) * c.sample_time:g} s)"
         )
     r, reference = _reference(cfg, N)
-    # a user's class is built behind udesmc.control.guard (checked commands, its exceptions exit 4)
-    controller = build_controller(c.law, controller_context(configs, reference), base_dir)
+    # a user's class is built behind udesmc.control.guard (checked commands, its exceptions exit 4), and the
+    # law behind its estimator (controller.estimator; "measured": the law itself)
+    controller = wrap(
+        estimator_settings(configs),
+        controller_context(configs, reference),
+        lambda ctx: build_controller(c.law, ctx, base_dir),
+    )
     true = [true_parameters(x) for x in configs]
     engine = engine or cfg.plant.engine
     if engine != cfg.plant.engine:  # the plant's checks for this engine (the analytic one rejects MuJoCo-only options)
@@ -389,6 +398,16 @@ SMC_SIGNAL_ENTITIES = {
     "branch": "control/branch",
     "e_hat": "estimator/e_hat",
 }
+#: where the signals of an estimator in front of a law go (udesmc.control.laws.ESTIMATOR_SIGNALS)
+ESTIMATOR_SIGNAL_ENTITIES = {
+    "est_y": "estimation/y_hat",
+    "est_y_dot": "estimation/y_dot_hat",
+    "est_y_ddot": "estimation/y_ddot_hat",
+    "est_y_dddot": "estimation/y_dddot_hat",
+    "est_e": "estimation/e_hat",
+}
+#: the true phase variables beside an estimator's estimates (entity stem, column of z)
+ESTIMATED_TRUE = (("y", 0), ("y_dot", 1), ("y_ddot", 2), ("y_dddot", 3))
 
 
 def recording_series(traj: Trajectory, i: int) -> dict[str, np.ndarray]:
@@ -398,9 +417,12 @@ def recording_series(traj: Trajectory, i: int) -> dict[str, np.ndarray]:
     ``tracking/y_m`` the reference model's output and ``tracking/r`` its input,
     ``tracking/error`` y - y_m; ``angles/theta`` and ``angles/alpha`` the true state;
     ``control/voltage`` the applied voltage; the controller's signals under the names of
-    ``SMC_SIGNAL_ENTITIES`` or ``controller/<name>``; ``estimator/e_true`` the true lumped
-    uncertainty and, with a UDE estimate, ``estimator/error`` = e_hat - e_true;
-    ``disturbance/d``. Works on a whole trajectory and on a block of one.
+    ``SMC_SIGNAL_ENTITIES`` (an estimator's: ``ESTIMATOR_SIGNAL_ENTITIES``) or ``controller/<name>``;
+    ``estimator/e_true`` the true lumped uncertainty and, with a UDE estimate, ``estimator/error`` =
+    e_hat - e_true;
+    ``disturbance/d``; behind an estimator its z_hat and e_hat under ``estimation/*_hat`` beside the true
+    ``estimation/y`` .. ``estimation/y_dddot`` (z = T x) and ``estimation/e``. Works on a whole trajectory
+    and on a block of one.
     """
     y = traj.extra["z"][i, :, 0]
     series = {"tracking/y": y}
@@ -411,10 +433,16 @@ def recording_series(traj: Trajectory, i: int) -> dict[str, np.ndarray]:
         {"angles/theta": traj.x[i, :, 0], "angles/alpha": traj.x[i, :, 1], "control/voltage": traj.extra["voltage"][i]}
     )
     for name, values in traj.signals.items():
-        series[SMC_SIGNAL_ENTITIES.get(name, f"controller/{name}")] = values[i].astype(float)
+        entity = SMC_SIGNAL_ENTITIES.get(name) or ESTIMATOR_SIGNAL_ENTITIES.get(name, f"controller/{name}")
+        series[entity] = values[i].astype(float)
     e_true = traj.extra["e_true"][i]
     series["estimator/e_true"] = e_true
     if "e_hat" in traj.signals:
         series["estimator/error"] = series["estimator/e_hat"] - e_true
+    if "est_y" in traj.signals:  # an estimator: its estimates beside the true values (docs/estimation.md)
+        for stem, j in ESTIMATED_TRUE:
+            series[f"estimation/{stem}"] = traj.extra["z"][i, :, j]
+        if "est_e" in traj.signals:
+            series["estimation/e"] = e_true
     series["disturbance/d"] = traj.disturbance[i]
     return series
