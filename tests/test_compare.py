@@ -161,8 +161,8 @@ def _rig_chain_definition():
     d["sampling_alone"]["laws"] = []
     d["filter_probe"]["variants"] = {k: d["filter_probe"]["variants"][k] for k in ("cutoff_50hz", "true_velocities")}
     # the laws behind an estimator have claims of their own (tests/test_claims_estimation.py)
-    d["estimators"]["rows"] = []
-    d["estimators"]["ablation"]["rows"] = []
+    d["estimators"].update(rows=[], scenarios=["paper", "rig_1khz"])
+    d["estimators"]["ablation"].update(rows=[], scenarios=["rig_1khz"])
     return d
 
 
