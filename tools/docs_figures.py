@@ -20,11 +20,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-# run as a script, tools/ is sys.path[0], and tools/numbers.py would shadow the standard library's numbers
-# module that Pillow imports
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
-
-from PIL import Image  # noqa: E402
+from PIL import Image
 
 REPO = Path(__file__).resolve().parents[1]
 TARGET = REPO / "docs" / "figures"

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Run the five commands whose JSON numbers a refactor must keep, into DIR (default /tmp/numbers-<rev>).
-# Compare two such folders with `python tools/numbers.py BEFORE AFTER`.
+# Compare two such folders with `python tools/compare_numbers.py BEFORE AFTER`.
 set -euo pipefail
 out=${1:-/tmp/numbers-$(git rev-parse --short HEAD)}
 mkdir -p "$out"

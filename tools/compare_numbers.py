@@ -2,7 +2,7 @@
 
 Usage::
 
-    python tools/numbers.py BEFORE_DIR AFTER_DIR [--rtol 0]
+    python tools/compare_numbers.py BEFORE_DIR AFTER_DIR [--rtol 0]
 
 Every ``*.json`` file under BEFORE_DIR is paired with the file of the same relative path under
 AFTER_DIR. Numbers are compared leaf by leaf (dict keys and list positions); a leaf that differs
