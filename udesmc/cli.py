@@ -41,9 +41,10 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _call(target: str, out=None, **kwargs):
-    """Call the runner ``module:function``; with ``out``, its output folder is locked before the
-    runner's module is imported (a second writer to the folder stops at once; the runner's own
-    lock of the same folder then nests).
+    """Call the runner ``module:function`` with ``kwargs`` and return what it returns.
+
+    With ``out``, the output folder is locked before the runner's module is imported (a second
+    writer to the folder stops at once; the runner's own lock of the same folder then nests).
     """
     module, _, name = target.partition(":")
     if out is None:
@@ -189,6 +190,7 @@ record.theta_drift, record.alpha_drift (the record's, not written to calibrated.
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """Return the ``udesmc`` command-line parser with all its subcommands and options."""
     parser = _Parser(prog="udesmc", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 

@@ -201,7 +201,7 @@ def _rebuild_controller_code_error(spec, where, time, traceback_text, message):
 
 
 def fmt_value(value) -> str:
-    """A value as it appears in an error message (arrays shortened)."""
+    """Return ``value`` as it appears in an error message (arrays shortened)."""
     if isinstance(value, np.ndarray):
         with np.printoptions(precision=4, threshold=8):
             return np.array2string(value, separator=", ")
@@ -245,7 +245,7 @@ def choice(name: str, value, allowed: Iterable[str]) -> str:
 def shape(name: str, value, expected: tuple) -> np.ndarray:
     """Return ``value`` as a float array if its shape is ``expected`` (None = any size)."""
     arr = np.asarray(value, dtype=float)
-    ok = arr.ndim == len(expected) and all(e is None or e == s for e, s in zip(expected, arr.shape))
+    ok = arr.ndim == len(expected) and all(e is None or e == s for e, s in zip(expected, arr.shape, strict=True))
     if not ok:
         want = (
             "(" + ", ".join("N" if e is None else str(e) for e in expected) + ("," if len(expected) == 1 else "") + ")"
@@ -282,8 +282,10 @@ def _raise(message: str):
 
 
 def check_finite_metrics(metrics, what: str = "metric") -> None:
-    """Raise :class:`NonFiniteResult` naming the first float in the nested dict/list ``metrics``
-    that is NaN or infinite (None is allowed: a metric that is not defined for this run).
+    """Raise :class:`NonFiniteResult` if a float in the nested dict/list ``metrics`` is NaN or infinite.
+
+    The error names the first such float by its path. None is allowed: a metric that is not defined
+    for this run.
     """
 
     def walk(value, path):

@@ -27,7 +27,7 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import TypeVar
+from typing import Any, TypeVar
 
 from udesmc.errors import OutputError
 
@@ -51,10 +51,10 @@ def _write_piece(fd: int, piece: memoryview) -> int:
 class _Job:
     """What the helper thread reports: bytes done so far, the exception it raised, whether it ended."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.done = 0
         self.error: BaseException | None = None
-        self.result = None
+        self.result: Any = None  # what the job's function returned (finish_within: its T)
         self.ended = threading.Event()
 
 

@@ -36,6 +36,10 @@ import threading
 import types as types_module
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypedDict
+
+if TYPE_CHECKING:  # numba's own stubs: the options its decorators take (a type, not a runtime name)
+    from numba.core.decorators import _JITOptions
 
 __all__ = [
     "ENV_CACHE",
@@ -62,7 +66,7 @@ ENV_SWITCH = "UDESMC_JIT"
 #: environment override of the cache folder's parent
 ENV_CACHE = "UDESMC_CACHE_DIR"
 #: options of every compiled function: IEEE division (x / 0 = inf, as numpy), no bounds checks
-JIT_OPTIONS = {"error_model": "numpy"}
+JIT_OPTIONS: _JITOptions = {"error_model": "numpy"}
 
 _KERNELS: list = []  # functions marked with @kernel
 _COMPILED_FORMS: dict = {}  # function -> its implementation for numba (when numpy's form does not compile)
@@ -70,7 +74,19 @@ _ROLES: dict = {}  # state class -> {role: kernel}
 _STUBS: dict = {}  # role -> dispatch stub
 _COMPILED: dict = {}  # function -> numba dispatcher
 _LOCK = threading.RLock()
-_state = {"built": False, "off": 0}
+
+
+class _JitState(TypedDict, total=False):
+    """The module's process-wide state (keys other than ``built`` and ``off`` appear when first set)."""
+
+    built: bool  # every kernel, role and extension registered with numba (:func:`_build`)
+    off: int  # depth of :func:`disabled` blocks
+    sources: list[Path]  # the package's modules with compiled code (:func:`_kernel_sources`)
+    folder: Path  # the writable cache folder of the compiled kernels (:func:`compile`)
+    loaded: bool  # this process has run compiled code (:func:`mark_loaded`)
+
+
+_state: _JitState = {"built": False, "off": 0}
 
 
 def kernel(fn=None, *, compiled=None):
@@ -91,19 +107,22 @@ def kernel(fn=None, *, compiled=None):
 
 
 def state(name: str, fields: str, **roles):
-    """A namedtuple class for a kernel state, with the kernel of each role it provides."""
-    cls = collections.namedtuple(name, fields, module=sys._getframe(1).f_globals.get("__name__"))
+    """Return a namedtuple class for a kernel state, with the kernel of each role it provides."""
+    # a class made at run time from its caller's name and fields: mypy types only literal namedtuples
+    module = sys._getframe(1).f_globals.get("__name__")
+    cls = collections.namedtuple(name, fields, module=module)  # type: ignore[misc]
     _ROLES[cls] = dict(roles)
     return cls
 
 
 def role(name: str, nargs: int):
-    """The function a compiled block calls for role ``name``: ``stub(state, a0, .., a{nargs-1})`` runs
-    the kernel that ``type(state)`` names for the role.
+    """Return the function a compiled block calls for role ``name``.
+
+    ``stub(state, a0, .., a{nargs-1})`` runs the kernel that ``type(state)`` names for the role.
     """
     if name not in _STUBS:
         args = ", ".join(f"a{i}" for i in range(nargs))
-        ns = {"_ROLES": _ROLES}
+        ns: dict[str, Any] = {"_ROLES": _ROLES}  # the namespace of exec: the stub is defined into it
         exec(f"def role_{name}(st, {args}):\n    return _ROLES[type(st)][{name!r}](st, {args})\n", ns)
         stub = ns[f"role_{name}"]
         stub.nargs = nargs
@@ -126,7 +145,7 @@ _EXTENSIONS: list = []
 
 
 def available() -> bool:
-    """True when numba is importable and the compiled path is not switched off."""
+    """Return True when numba is importable and the compiled path is not switched off."""
     if _state["off"] or os.environ.get(ENV_SWITCH, "1") == "0":
         return False
     return importlib.util.find_spec("numba") is not None
@@ -154,8 +173,10 @@ _KERNEL_MARKS = ("jit.kernel", "jit.state(", "jit.compile(", "jit.role(")
 
 
 def _numba():
-    """numba, imported with ``NUMBA_OPT`` defaulting to :data:`OPT_LEVEL` (numba reads it on import;
-    when numba is already imported, its own setting stays, and the cache hash records it).
+    """Import numba with ``NUMBA_OPT`` defaulting to :data:`OPT_LEVEL` and return the module.
+
+    numba reads ``NUMBA_OPT`` on import; when numba is already imported, its own setting stays, and the
+    cache hash records it.
     """
     if "numba" not in sys.modules:
         os.environ.setdefault("NUMBA_OPT", OPT_LEVEL)
@@ -165,8 +186,10 @@ def _numba():
 
 
 def _kernel_sources() -> list[Path]:
-    """The package's modules that hold compiled code, this one included, found by their source (the
-    same list in every process, whatever it has imported), plus the files of compiled functions and
+    """Return the source files whose text joins the cache hash.
+
+    They are the package's modules that hold compiled code, this one included, found by their source
+    (the same list in every process, whatever it has imported), plus the files of compiled functions and
     kernels defined elsewhere (a test's).
     """
     if "sources" not in _state:
@@ -186,9 +209,11 @@ def _kernel_sources() -> list[Path]:
 
 
 def cache_dir() -> Path:
-    """The folder of the compiled kernels: ``$UDESMC_CACHE_DIR`` (default ``$XDG_CACHE_HOME/udesmc`` or
-    ``~/.cache/udesmc``) / ``numba-<hash>``, the hash over numba's version, its optimisation level and
-    the source of every module with compiled code (:func:`_kernel_sources`).
+    """Return the folder of the compiled kernels.
+
+    It is ``$UDESMC_CACHE_DIR`` (default ``$XDG_CACHE_HOME/udesmc`` or ``~/.cache/udesmc``) /
+    ``numba-<hash>``, the hash over numba's version, its optimisation level and the source of every
+    module with compiled code (:func:`_kernel_sources`).
     """
     numba = _numba()
 
@@ -244,12 +269,14 @@ ENV_WAIT = "UDESMC_JIT_WAIT"
 
 @contextlib.contextmanager
 def first_use(blocking: bool = True):
-    """Around the first call of a compiled function in a process: one process at a time compiles (or
-    loads) into the cache folder (an exclusive ``flock`` on its ``.compile.lock``), so that processes
-    started together on a cold cache (pool or test workers) compile once; the others load what the
-    first one wrote (about 0.4 s against 17-25 s of compilation). Yields True when this process holds
-    the lock (or there is none: no writable cache folder, or no ``fcntl``); with ``blocking=False``
-    it yields False at once while another process holds it.
+    """Hold the compile lock around the first call of a compiled function in a process.
+
+    One process at a time compiles (or loads) into the cache folder (an exclusive ``flock`` on its
+    ``.compile.lock``), so that processes started together on a cold cache (pool or test workers)
+    compile once; the others load what the first one wrote (about 0.4 s against 17-25 s of
+    compilation). Yields True when this process holds the lock (or there is none: no writable cache
+    folder, or no ``fcntl``); with ``blocking=False`` it yields False at once while another process
+    holds it.
     """
     folder = _state.get("folder")
     try:
@@ -278,10 +305,12 @@ WAIT = "wait"
 
 
 def claim_first_use():
-    """How a run's first compiled call takes the compile lock: an open :class:`contextlib.ExitStack`
-    already holding it (close it after that call), :data:`WAIT` (take it then, waiting for another
-    process's compilation: a process that has run compiled code before, or ``UDESMC_JIT_WAIT=1``),
-    or None while another process compiles into the cache (the caller takes the numpy path).
+    """Return how a run's first compiled call takes the compile lock.
+
+    The answer is an open :class:`contextlib.ExitStack` already holding it (close it after that
+    call), :data:`WAIT` (take it then, waiting for another process's compilation: a process that has
+    run compiled code before, or ``UDESMC_JIT_WAIT=1``), or None while another process compiles into
+    the cache (the caller takes the numpy path).
     """
     if _state.get("loaded") or os.environ.get(ENV_WAIT) == "1":
         return WAIT
@@ -298,7 +327,7 @@ def mark_loaded() -> None:
 
 
 def compile(fn):
-    """The numba dispatcher of ``fn`` (nopython, cached in :func:`cache_dir`), made on first use."""
+    """Return the numba dispatcher of ``fn`` (nopython, cached in :func:`cache_dir`), made on first use."""
     with _LOCK:
         if fn in _COMPILED:
             return _COMPILED[fn]

@@ -1,4 +1,6 @@
-"""Performance and chatter metrics on batched arrays, and the one status rule (definitions: ``docs/chatter-metrics.md``).
+"""Performance and chatter metrics on batched arrays, and the one status rule.
+
+Definitions: ``docs/chatter-metrics.md``.
 
 Every function takes signals of shape (N, K) (or (K,), treated as N = 1)
 sampled at a uniform step ``dt`` over the window of interest, and returns
@@ -78,22 +80,27 @@ def total_variation_rate(u, dt: float) -> np.ndarray:
 
 
 def welch_segment(n_samples: int, nperseg: int | None = None) -> int:
-    """The Welch segment length the functions here use for a window of ``n_samples``:
-    min(K, nperseg or max(256, K // 8)); the bin width is 1/(segment dt).
+    """Return the Welch segment length the functions here use for a window of ``n_samples``.
+
+    It is min(K, nperseg or max(256, K // 8)); the bin width is 1/(segment dt).
     """
     return min(n_samples, nperseg or max(256, n_samples // 8))
 
 
 def welch_psd(u, dt: float, nperseg: int | None = None):
-    """(f, psd) of u: :func:`scipy.signal.welch` with the settings of every spectral metric here
-    (Hann window, segment :func:`welch_segment`, half overlap, linear detrend per segment).
+    """Return (f, psd) of u: :func:`scipy.signal.welch` with the settings of every spectral metric here.
+
+    The settings: Hann window, segment :func:`welch_segment`, half overlap, linear detrend per segment.
     """
     u = _as2d(u)
     errors.positive("dt", dt)
     K = u.shape[-1]
     if K < 16:
         raise errors.ConfigError(f"window of {K} samples is too short; allowed: at least 16 samples")
-    return signal.welch(u, fs=1.0 / dt, window="hann", nperseg=welch_segment(K, nperseg), detrend="linear", axis=-1)
+    # scipy-stubs 1.17.1.5 spell welch's detrend "literal" where SciPy takes "linear" (scipy.signal.detrend's type)
+    return signal.welch(  # type: ignore[call-overload]
+        u, fs=1.0 / dt, window="hann", nperseg=welch_segment(K, nperseg), detrend="linear", axis=-1
+    )
 
 
 _welch = welch_psd
@@ -259,7 +266,7 @@ def has_cycle(rule: StatusRule, hf_ratio, hf_rms) -> np.ndarray:
 
 
 def cycle_frequency(rule: StatusRule, f_dominant, hf_ratio, hf_rms) -> list:
-    """The chatter frequency per run: the dominant frequency where :func:`has_cycle`, else None.
+    """Return the chatter frequency per run: the dominant frequency where :func:`has_cycle`, else None.
 
     ``f_dominant`` is the Welch peak of u (:func:`dominant_frequency`); below the rule's
     thresholds that peak is the slow motion (the link mode, the reference step), not a cycle,
@@ -267,4 +274,4 @@ def cycle_frequency(rule: StatusRule, f_dominant, hf_ratio, hf_rms) -> list:
     """
     f = np.atleast_1d(np.asarray(f_dominant, dtype=float))
     cyc = np.broadcast_to(has_cycle(rule, hf_ratio, hf_rms), f.shape)
-    return [float(x) if c else None for x, c in zip(f, cyc)]
+    return [float(x) if c else None for x, c in zip(f, cyc, strict=True)]

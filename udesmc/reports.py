@@ -141,16 +141,16 @@ class ReportWriter:
         as, a folder), so a bad ``--out`` fails before any work.
     """
 
-    def __init__(self, out):
+    def __init__(self, out) -> None:
         self.out = check_out_dir(out)
         self._files: dict[str, bytes] = {}
 
     def json(self, name: str, obj) -> None:
-        """A JSON member (numpy values converted by :func:`jsonable`)."""
+        """Add a JSON member (numpy values converted by :func:`jsonable`)."""
         self._files[name] = (json.dumps(jsonable(obj), indent=2, allow_nan=False) + "\n").encode()
 
     def text(self, name: str, text: str) -> None:
-        """A UTF-8 text member (Markdown)."""
+        """Add a UTF-8 text member (Markdown)."""
         self._files[name] = text.encode()
 
     def bytes(self, name: str, data: bytes) -> None:
@@ -158,13 +158,15 @@ class ReportWriter:
         self._files[name] = bytes(data)
 
     def npz(self, name: str, arrays: dict[str, np.ndarray]) -> None:
-        """A compressed ``.npz`` member of named arrays (``numpy.savez_compressed``)."""
+        """Add a compressed ``.npz`` member of named arrays (``numpy.savez_compressed``)."""
         buf = io.BytesIO()
-        np.savez_compressed(buf, **arrays)
+        # numpy's stub types **kwds beside allow_pickle: bool, so a str-keyed dict of arrays may not be unpacked
+        # there; the keys are the report's array names (none is "allow_pickle")
+        np.savez_compressed(buf, **arrays)  # type: ignore[arg-type]
         self._files[name] = buf.getvalue()
 
     def figure(self, name: str, fig) -> None:
-        """A PNG member from a matplotlib figure (which is closed)."""
+        """Add a PNG member from a matplotlib figure (which is closed)."""
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
         self._files[name] = buf.getvalue()
@@ -353,13 +355,14 @@ class OutputFolder:
                     os.unlink(self.lock_path)
                 os.close(self._fd)
                 self._fd = None
+                assert self._key is not None  # acquire() sets the key before it takes the lock
                 _HELD.pop(self._key, None)
             if failed:
                 self._remove_created()
 
 
 def locked_output(fn):
-    """Decorator: run ``fn`` inside :class:`OutputFolder` of its ``out`` argument (default included).
+    """Wrap ``fn`` to run inside :class:`OutputFolder` of its ``out`` argument (default included).
 
     For a command's entry point: the folder is checked, created and locked before the
     function does any work, and cleaned up on every way out.
@@ -385,7 +388,7 @@ def _read_pid(fd: int) -> int | None:
 
 
 def figure(nrows: int, ncols: int = 1, **kw):
-    """A matplotlib figure with the non-interactive Agg backend."""
+    """Return ``plt.subplots(nrows, ncols, **kw)`` (figure, axes) with the non-interactive Agg backend."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -405,7 +408,7 @@ def fmt(v, digits: int = 4) -> str:
 
 
 def md_table(header: list[str], rows: list[list]) -> str:
-    """A GitHub Markdown table."""
+    """Return a GitHub Markdown table of ``header`` and ``rows`` (numbers formatted by :func:`fmt`)."""
     out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for r in rows:
         out.append("| " + " | ".join(c if isinstance(c, str) else fmt(c) for c in r) + " |")
@@ -425,7 +428,7 @@ def available_definitions() -> list[str]:
 
 
 def load_definition(name: str) -> dict:
-    """The definition ``experiments/<name>.toml`` as a dict."""
+    """Return the definition ``experiments/<name>.toml`` as a dict."""
     errors.choice("experiment", name, available_definitions())
     with resources.files("udesmc.experiments").joinpath(f"{name}.toml").open("rb") as fh:
         return tomllib.load(fh)

@@ -73,6 +73,7 @@ class SensorConfig:
 
     @property
     def ideal(self) -> bool:
+        """Return True when the measurement is the true state (no quantisation, no noise, ideal velocity)."""
         return self.encoder_counts == 0 and self.noise_std_rad == 0 and self.velocity == "ideal"
 
 
@@ -104,8 +105,9 @@ class Sensors:
             wc, z = 2 * math.pi * config.highpass_cutoff_hz, config.highpass_damping
             num, den = [wc * wc, 0.0], [1.0, 2 * z * wc, wc * wc]
             A, B, C, D = signal.tf2ss(num, den)
-            ad, bd, cd, dd, _ = signal.cont2discrete((A, B, C, D), sample_time, method="bilinear")
-            ad, bd, cd, dd = np.asarray(ad), np.asarray(bd)[:, 0], np.asarray(cd)[0], float(np.asarray(dd)[0, 0])
+            ad_2d, bd_2d, cd_2d, dd_2d, _ = signal.cont2discrete((A, B, C, D), sample_time, method="bilinear")
+            ad, bd, cd = np.asarray(ad_2d), np.asarray(bd_2d)[:, 0], np.asarray(cd_2d)[0]
+            dd = float(np.asarray(dd_2d)[0, 0])
         self._ad, self._bd, self._cd, self._dd = ad, bd, cd, dd  # the filter (compare.linear reads them)
         #: noise arrays per sample: positions and (ideal velocity) velocities
         self._draws = (1 if highpass else 2) if config.noise_std_rad else 0
@@ -168,17 +170,17 @@ class Sensors:
         return measure_kernel(self.kernel_state, x_true, self.draw() if self._draws else self._no_noise)
 
     def kernel(self):
-        """The kernel state for the compiled loop."""
+        """Return the kernel state for the compiled loop."""
         return self.kernel_state
 
     def kernel_inputs(self, times: np.ndarray) -> np.ndarray:
-        """The noise of the samples at ``times`` (M, draws, N, 2), drawn in the order :meth:`measure` draws it."""
+        """Return the noise of the samples at ``times`` (M, draws, N, 2), in the order :meth:`measure` draws it."""
         return self.draw(len(times))
 
 
 @jit.kernel
 def measure_kernel(st, x_true, noise):
-    """The measurement of one sample into ``st.out`` (returned): ``noise`` (draws, N, 2) as :meth:`Sensors.draw`."""
+    """Measure one sample into ``st.out`` and return it; ``noise`` (draws, N, 2) as :meth:`Sensors.draw`."""
     out = st.out
     if st.ideal:
         out[:] = x_true

@@ -325,7 +325,7 @@ class ReferenceModel:
         st.extra[rows] = 0.0
 
     def step(self, t: float) -> np.ndarray:
-        """The model state z_m (N, n) at sample time t; r(t) is then held until the next sample.
+        """Return the model state z_m (N, n) at sample time t; r(t) is then held until the next sample.
 
         After the call ``r`` holds r(t) and ``extra`` the outputs C z_m + D r.
         """
@@ -335,7 +335,7 @@ class ReferenceModel:
         return st.z
 
     def kernel(self):
-        """The kernel state for the compiled loop."""
+        """Return the kernel state for the compiled loop."""
         return self.kernel_state
 
     def kernel_inputs(self, times: np.ndarray) -> np.ndarray:
@@ -364,8 +364,9 @@ def values_at(reference, times, batch: int) -> np.ndarray:
 
 @jit.kernel
 def model_step(st, r, z_out, r_out):
-    """Advance the reference model's kernel state one sample with r (N,) held: z_m <- the next state
-    (into ``st.z`` and ``z_out``), r into ``st.r`` and ``r_out`` (the role ``model_step``).
+    """Advance the reference model's kernel state one sample with r (N,) held (the role ``model_step``).
+
+    z_m becomes the next state (into ``st.z`` and ``z_out``), r goes into ``st.r`` and ``r_out``.
     """
     n = st.z.shape[1]
     st.z[:] = st.nxt
