@@ -1,5 +1,6 @@
-"""Size, load time and live-streaming overhead of the default run's recording:
-``python benchmarks/recording.py --out bench_recording.json``.
+"""Size, load time and live-streaming overhead of the default run's recording.
+
+Usage: ``python benchmarks/recording.py --out bench_recording.json``.
 
 Figures (keys of the JSON):
 
@@ -98,6 +99,7 @@ def _timed(fn, repeats: int) -> float:
 
 
 def main() -> None:
+    """Measure the figures above and write them as JSON to ``--out``."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="bench_recording.json")
     parser.add_argument("--repeats", type=int, default=3)
@@ -143,8 +145,8 @@ def main() -> None:
         finally:
             os.killpg(server.pid, signal.SIGTERM)
             server.wait(timeout=20)
-    wall_ratios = [b[0] / a[0] for a, b in zip(plain, live)]
-    cpu_ratios = [b[1] / a[1] for a, b in zip(plain, live)]
+    wall_ratios = [b[0] / a[0] for a, b in zip(plain, live, strict=True)]
+    cpu_ratios = [b[1] / a[1] for a, b in zip(plain, live, strict=True)]
     info.update(
         {
             "live_overhead_fraction": statistics.median(wall_ratios) - 1.0,

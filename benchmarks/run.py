@@ -144,7 +144,10 @@ def timed(fn, repeats):
 
 # --------------------------------------------------------------------------- MuJoCo
 def _raw_timer():
-    """A function timing RAW_STEPS open-loop mj_step calls in C (rollout on the calling thread)."""
+    """Return the model, its data and a function timing RAW_STEPS open-loop mj_step calls in C.
+
+    The function runs one ``mujoco.rollout`` on the calling thread.
+    """
     plant = build([TestbedConfig()], stepping="loop").plant
     m = plant.models[0]
     d = mujoco.MjData(m)
@@ -154,12 +157,16 @@ def _raw_timer():
     ctrl = np.zeros((1, RAW_STEPS, m.nu))
     pool = rollout.Rollout(nthread=0)
     out = np.zeros((1, RAW_STEPS, s0.size))
-    raw = lambda: pool.rollout([m], [d], s0[None], ctrl, nstep=RAW_STEPS, state=out, skip_checks=True)  # noqa: E731
+
+    def raw():
+        return pool.rollout([m], [d], s0[None], ctrl, nstep=RAW_STEPS, state=out, skip_checks=True)
+
     raw()  # the first call pays for the output's pages: warm, as every timing after it
     return m, d, raw
 
 
 def bench_raw(repeats):
+    """Time RAW_STEPS steps of the default rig model in C (rollout) and called one by one from Python."""
     m, d, raw = _raw_timer()
     med, lo, hi, _ = timed(raw, repeats)
 
@@ -176,7 +183,7 @@ def bench_raw(repeats):
 
 
 def _plant_only_timer(plant, steps):
-    """A function timing ``steps`` control periods of the plant alone at 0 V in the engine the loop uses."""
+    """Return a function timing ``steps`` control periods of the plant alone at 0 V in the engine the loop uses."""
     x, u, d = np.zeros((plant.batch, 4)), np.zeros(plant.batch), np.zeros((plant.batch, 1))
     state = plant.kernel() if jit.available() and hasattr(plant, "kernel") else None
     if state is not None:
@@ -192,20 +199,21 @@ def _plant_steps(state, steps, x, u, d):
 
 
 def bench_single(repeats):
+    """Time the default ``udesmc run`` scenario against raw mj_step in pairs, and its controller alone.
+
+    Returns the figures and ``(config, trajectory, loop)`` for :func:`bench_rerun`.
+    """
     cfg = TestbedConfig()
     t_final = cfg.run.t_final
     parts = build([cfg], stepping="loop")
     plant, ctrl, sens, dist, des = parts.plant, parts.controller, parts.sensors, parts.disturbance, parts.design
     K = int(round(t_final / cfg.controller.sample_time))
-    loop = lambda: simulate_rig(
-        plant,
-        ctrl,
-        sens,
-        dist,
-        t_final,
-        nominal=des.nominal,  # noqa: E731
-        reference_model=parts.reference_model,
-    )
+
+    def loop():
+        return simulate_rig(
+            plant, ctrl, sens, dist, t_final, nominal=des.nominal, reference_model=parts.reference_model
+        )
+
     compiled = SK.compiled_body(plant, sens, parts.reference_model, ctrl)
     loop()  # compiles or loads the compiled loop, outside the timings
     plant_only = _plant_only_timer(plant, K)
@@ -348,7 +356,7 @@ RERUN_PAIRS = 7
 
 
 def bench_rerun(single, repeats):
-    """The recording's write time over the simulation's, in back-to-back pairs (simulate, then write)."""
+    """Time the recording's write against the simulation, in back-to-back pairs (simulate, then write)."""
     from udesmc.recording import write_recording
     from udesmc.testbed.run import run_recording
 
@@ -363,7 +371,7 @@ def bench_rerun(single, repeats):
             t_sim, _, _, _ = timed(loop, 1)
             # a new file each time, as the default `udesmc run` writes into a new timestamped folder;
             # writing over an existing run.rrd adds the removal of the old file (rerun_overwrite_s)
-            t_write, _, _, _ = timed(lambda: write_recording(Path(tmp) / f"run{i}" / "run.rrd", [rec]), 1)
+            t_write, _, _, _ = timed(lambda i=i: write_recording(Path(tmp) / f"run{i}" / "run.rrd", [rec]), 1)
             ratios.append(t_write / t_sim)
             writes.append(t_write)
             sims.append(t_sim)
@@ -442,7 +450,8 @@ def bench_scaling(out_png, sizes=SCALING_N, t_final=SCALING_T):
     rows = []
     for n in sizes:
         cfgs = [
-            apply_overrides(base, [f"plant.uncertainty.{k}={float(v)!r}" for k, v in zip(F, f)]) for f in sf(n, seed=0)
+            apply_overrides(base, [f"plant.uncertainty.{k}={float(v)!r}" for k, v in zip(F, f, strict=True)])
+            for f in sf(n, seed=0)
         ]
         row = {"n": n, "plant_steps": n * K}
         for engine in ("loop", "batch", "rollout"):
@@ -451,15 +460,18 @@ def bench_scaling(out_png, sizes=SCALING_N, t_final=SCALING_T):
             if engine in ("batch", "rollout") and n < 2:
                 continue
             parts = build(cfgs, stepping=engine)
-            run = lambda: simulate_rig(
-                parts.plant,
-                parts.controller,
-                parts.sensors,
-                parts.disturbance,  # noqa: E731
-                t_final,
-                nominal=parts.design.nominal,
-                reference_model=parts.reference_model,
-            )
+
+            def run(parts=parts):  # called within this iteration; the default binds this iteration's parts
+                return simulate_rig(
+                    parts.plant,
+                    parts.controller,
+                    parts.sensors,
+                    parts.disturbance,
+                    t_final,
+                    nominal=parts.design.nominal,
+                    reference_model=parts.reference_model,
+                )
+
             run() if n <= 64 else None  # warm (compiled code, thread pool) outside the timing
             t_raw, _, _, _ = timed(raw, 1)
             t_run, _, _, _ = timed(run, 1)
@@ -477,7 +489,7 @@ def bench_scaling(out_png, sizes=SCALING_N, t_final=SCALING_T):
     for engine, label in engines:
         pts = [(r["n"], r[f"{engine}_s"]) for r in rows if f"{engine}_s" in r]
         if pts:
-            ax.loglog(*zip(*pts), "o-", label=label)
+            ax.loglog(*zip(*pts, strict=True), "o-", label=label)
     bound = np.array([r.get("loop_bound_one_core_s", r.get("rollout_bound_one_core_s")) for r in rows])
     ax.loglog(ns, bound, "k--", lw=1, label="physics bound, one core (raw mj_step)")
     ax.loglog(ns, bound / cores, "k:", lw=1, label=f"physics bound, {cores} cores")
@@ -498,7 +510,7 @@ def _rms_window(t, sigma):
 
 
 def _reference(kind, eps):
-    """The continuous sat-law closed loop (eq. 7 + 9) through solve_ivp RK45 rtol 1e-8."""
+    """Return RMS(sigma) in S5_WINDOW of the continuous sat-law closed loop (eq. 7 + 9), solve_ivp RK45 rtol 1e-8."""
     A, b, s, k, rho = S5["A"], S5["b"], S5["s"], S5["k"], S5["rho"]
     At, bt = A + S5["dA"], b + S5["db"]
     sb = float(s @ b)
@@ -524,6 +536,10 @@ def _ours(cases, h):
 
 
 def bench_solve_ivp(repeats):
+    """Time the Sec. 5 cases through solve_ivp (rtol 1e-8) against this loop at its coarsest accurate sample time.
+
+    The loop's sample time is the coarsest of LADDER that gives RMS(sigma) within 1 % of solve_ivp's.
+    """
     ref_med, _, _, ref = timed(lambda: np.array([_reference(kind, eps) for kind, eps in S5_CASES]), 1)
     single_ref = ref_med / len(S5_CASES)  # the runs take similar times; the first case is timed below too
     one_med, _, _, _ = timed(lambda: _reference(*S5_CASES[0]), max(1, repeats // 2))
@@ -593,6 +609,7 @@ def bench_identify() -> dict:
 
 
 def machine() -> dict:
+    """Return the machine's platform, processor, cores, Python version and load, for the JSON."""
     info = {
         "platform": platform.platform(),
         "processor": platform.processor() or platform.machine(),
@@ -611,6 +628,7 @@ def machine() -> dict:
 
 
 def main(argv=None) -> int:
+    """Run the benchmarks, write the JSON to ``--out`` and print the headline figures; return 0."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="bench.json")
     ap.add_argument("--repeats", type=int, default=3)

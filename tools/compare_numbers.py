@@ -57,7 +57,7 @@ def _walk(a, b, where: str, rtol: float, out: list[str]) -> None:
     if isinstance(a, list) and isinstance(b, list):
         if len(a) != len(b):
             out.append(f"{where}: length {len(a)} -> {len(b)}")
-        for i, (x, y) in enumerate(zip(a, b)):
+        for i, (x, y) in enumerate(zip(a, b, strict=False)):  # a length change is reported above
             _walk(x, y, f"{where}[{i}]", rtol, out)
         return
     numbers = (int, float)
@@ -74,7 +74,7 @@ def _walk(a, b, where: str, rtol: float, out: list[str]) -> None:
 
 
 def compare(before: Path, after: Path, rtol: float = 0.0) -> list[str]:
-    """The differences between the JSON files of ``before`` and ``after`` (empty: the same numbers)."""
+    """Return the differences between the JSON files of ``before`` and ``after`` (empty: the same numbers)."""
     out: list[str] = []
     files = sorted(p.relative_to(before) for p in before.rglob("*.json"))
     if not files:
