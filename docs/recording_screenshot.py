@@ -66,6 +66,7 @@ class DevTools:
         self.n = 0
 
     def __call__(self, method: str, **params):
+        """Send the DevTools command ``method`` with ``params`` and return its result (raise on its error)."""
         self.n += 1
         self.ws.send(json.dumps({"id": self.n, "method": method, "params": params}))
         while True:
@@ -88,6 +89,7 @@ def _save_small(png: bytes, out: Path) -> None:
 def screenshot(
     rrd: Path, out: Path, wait: float, settle: float, grpc: int = 9876, web: int = 9090, devtools: int = 9222
 ) -> None:
+    """Screenshot ``rrd`` in Rerun's web viewer into the PNG ``out`` (the module docstring says how)."""
     procs = []
     profile = tempfile.mkdtemp(prefix="rerun-shot-")
     try:
@@ -152,6 +154,7 @@ def screenshot(
 
 
 def main() -> None:
+    """Take the screenshot that the command line asks for."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("rrd", type=Path)
     parser.add_argument("png", type=Path)

@@ -9,16 +9,16 @@ class PD:
     def __init__(self, ctx):
         self.sample_time = ctx.sample_time  # run at the controller rate of the scenario
         self.reference = ctx.reference  # r(t), (N,) rad
-        opts = ctx.options
-        self.kp = float(opts.get("kp", 4.74))  # V/rad: Quanser's PD gain for this rig
-        self.kd = float(opts.get("kd", 0.213))  # V s/rad: kp times Quanser's c = 0.045 s
-        self.ka = float(opts.get("ka", 0.2))  # V s/rad on alpha': damps the link mode
+        self.kp = float(ctx.options.get("kp", 4.74))  # V/rad: Quanser's PD gain for this rig
+        self.kd = float(ctx.options.get("kd", 0.213))  # V s/rad: kp times Quanser's c = 0.045 s
+        self.ka = float(ctx.options.get("ka", 0.2))  # V s/rad on alpha': damps the link mode
         self.signals = {}
 
     def reset(self):
-        pass  # no internal state
+        """Start a new run: nothing to reset (the PD law has no internal state)."""
 
     def step(self, t, y):
+        """Return the voltage (N,) at time ``t`` from the measurement ``y`` (N, 4)."""
         theta, theta_dot, alpha_dot = y[:, 0], y[:, 2], y[:, 3]
         error = self.reference(t) - theta
         self.signals = {"error": np.array(error)}
