@@ -17,6 +17,7 @@ repos:
       - id: mypy
         name: mypy udesmc
         entry: mypy udesmc
-        language: system
-        types: [python]
+        language: system  # the mypy of the active venv (the lint extra), as .ci/run runs it
+        # the package or mypy's config ([tool.mypy] in pyproject.toml) changed: check the whole package
+        files: ^(udesmc/.*\.py|pyproject\.toml)$
         pass_filenames: false
