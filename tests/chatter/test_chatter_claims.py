@@ -149,7 +149,8 @@ def test_full_chatter_proposed_beats_sat_on_3_effects_never_beats_ude1_and_ude2_
     the realistic combination, ties on ideal, 500 Hz, the 1 ms delay and the springs, crosses on Coulomb friction
     with cogging, and sat's dominates nowhere; against the first-order UDE it ties on 4, is dominated on 3 and
     crosses on 1; its relay is idle at its most accurate stable tuning, and every tuning whose relay acts in more
-    than 1 % of the samples chatters (47 of 48) or diverges (1); ude2 has the largest summary on all 8 effects."""
+    than 1 % of the samples chatters (47 of 48) or diverges (1); of the laws on the sensors' signals ude2 has the
+    largest summary on all 8 effects, and on the realistic combination proposed+kalman's is larger still."""
     out = tmp_path / "chatter"
     assert main(["chatter", "--out", str(out)]) == 0
     _check_biased_claim(json.loads((out / "chatter.json").read_text())["cases"])
@@ -172,4 +173,7 @@ def test_full_chatter_proposed_beats_sat_on_3_effects_never_beats_ude1_and_ude2_
     assert (statuses.count("chatters"), statuses.count("diverges"), len(statuses)) == (47, 1, 48)
     for name, e in effects.items():
         summaries = {law: L["summary"] for law, L in e["laws"].items() if L["summary"] is not None}
-        assert max(summaries, key=summaries.get) == "ude2", (name, summaries)
+        measured = {law: v for law, v in summaries.items() if "+" not in law}  # the laws on the sensors' signals
+        assert max(measured, key=measured.get) == "ude2", (name, summaries)
+        if name == "realistic_1khz":  # the only effect with estimator variants: the Kalman filter's front is best
+            assert max(summaries, key=summaries.get) == "proposed+kalman", summaries
