@@ -68,7 +68,7 @@ class SampledLoop:
     def of_plant(
         cls, A_true, b_true, s, A_nominal, b_nominal, k: float, h: float, delay_samples: int = 0
     ) -> SampledLoop:
-        """The loop of :func:`udesmc.chatter.prediction.sampled_loop_response` in state-space form."""
+        """Return the loop of :func:`udesmc.chatter.prediction.sampled_loop_response` in state-space form."""
         s, A_n, b_n = np.asarray(s, float), np.asarray(A_nominal, float), np.asarray(b_nominal, float)
         sb = float(s @ b_n)
         K = -(s @ A_n + k * s) / sb
@@ -104,8 +104,10 @@ class SampledLoop:
         return float(self.H @ np.linalg.solve(np.eye(self.F.shape[0]) - self.F, self.G))
 
     def periodic_solution(self, pattern, c: float, bias: float = 0.0):
-        """(sigma, (e_lo, e_hi)): the periodic sigma[n] of u_n[n] = c q[n] (q = +-1, period N) with the bias,
-        and the biases for which q is a cycle of the relay.
+        """Return the periodic sigma[n] of a switching pattern and the biases for which it is a relay cycle.
+
+        Returns (sigma, (e_lo, e_hi)): the periodic sigma[n] of u_n[n] = c q[n] (q = +-1, period N)
+        with the bias, and the biases for which q is a cycle of the relay.
 
         sigma = c IDFT(W_d(2 pi k/N) Q_k) over k = 1..N-1 plus the constant W_d(1)(c mean(q) + e0)
         (Tsypkin's periodic solution; the bias enters only the k = 0 term). The relay reproduces q
@@ -151,6 +153,7 @@ class BiasedCycle:
     bias_interval: tuple[float, float] | None
 
     def as_dict(self) -> dict:
+        """Return the cycle as a JSON-ready dict (bias in V, frequency in Hz, pattern and its bias interval)."""
         return {
             "bias_v": self.bias,
             "f_ch_hz": self.f_hz,
@@ -185,8 +188,9 @@ def settle_time(loop: SampledLoop, time_constants: float = 6.0, cap_s: float = 4
 
 
 def iterate(loop: SampledLoop, c: float, biases: np.ndarray, n_settle: int, n_keep: int):
-    """(sigma, u_n), each (n_keep, B): the exact discrete map under u_n = -c sgn(relay_sign sigma) with a
-    constant bias per column, recorded after ``n_settle`` samples.
+    """Iterate the exact discrete map under u_n = -c sgn(relay_sign sigma) with a constant bias per column.
+
+    Returns (sigma, u_n), each (n_keep, B), recorded after ``n_settle`` samples.
 
     Starts from rest with the delay line holding -e0 (the average command that balances the
     bias) and sigma just off zero.
@@ -217,7 +221,7 @@ def biased_sampled_cycles(
     keep_s: float | None = None,
     n_max: int = PATTERN_MAX,
 ) -> list[BiasedCycle]:
-    """The settled switching of u_n = -c sgn(relay_sign sigma) for each constant bias (one batch).
+    """Return the settled switching of u_n = -c sgn(relay_sign sigma) for each constant bias (one batch).
 
     The exact discrete map (:func:`iterate`) settles for ``settle_s`` (default :func:`settle_time`)
     and is recorded for ``keep_s`` (default max(0.5 s, 2000 samples)). A periodic record (period
@@ -263,7 +267,7 @@ def windowed_cycle(
     samples: int = 161,
     settle_s: float | None = None,
 ) -> dict | None:
-    """The Welch peak of u_n while the bias follows ``bias(t)`` slowly over [t0, t1] (quasi-static).
+    """Return the Welch peak of u_n while the bias follows ``bias(t)`` slowly over [t0, t1] (quasi-static).
 
     The bias is sampled at ``samples`` equally spaced times. Each sample's settled switching
     (:func:`iterate`, max(2 ``nperseg``, 2000) samples recorded) stands for the same share of the
@@ -314,7 +318,7 @@ def _harmonics(W: Response, omega: float, theta: float, c: float, terms: int):
 
 
 def _sigma_periodic(W: Response, omega: float, theta: float, c: float, t, terms: int) -> np.ndarray:
-    """The periodic part (no DC) of sigma(t) for u_n = +c on [0, theta T), -c on [theta T, T)."""
+    """Return the periodic part (no DC) of sigma(t) for u_n = +c on [0, theta T), -c on [theta T, T)."""
     k, WU = _harmonics(W, omega, theta, c, terms)
     t = np.atleast_1d(np.asarray(t, dtype=float))
     return 2.0 * np.real(np.exp(1j * np.outer(t, k * omega)) @ WU)
@@ -342,7 +346,7 @@ def biased_relay_continuous(
     scan_points: int = 300,
     relay_sign: float = 1.0,
 ):
-    """The continuous relay cycle with a constant bias: u_n = +c for theta T, -c for (1 - theta) T.
+    """Find the continuous relay cycle with a constant bias: u_n = +c for theta T, -c for (1 - theta) T.
 
     Unknowns omega = 2 pi/T and theta. Conditions (Tsypkin's for asymmetric oscillations):
     sigma(0) = 0 (sigma falling: the relay switches to +c) and sigma(theta T) = 0 (rising), with
@@ -357,7 +361,10 @@ def biased_relay_continuous(
     """
     if abs(bias) >= c:
         return None
-    Ws = lambda w: relay_sign * W(w)
+
+    def Ws(w):
+        return relay_sign * W(w)
+
     w0 = complex(Ws(np.array([1e-6 * w_min]))[0])
     W0 = w0.real if abs(w0.imag) <= 1e-3 * abs(w0.real) else np.inf
 

@@ -84,7 +84,7 @@ class FrontJob:
 
 
 def point_config(base: TestbedConfig, knobs: dict) -> TestbedConfig:
-    """The config of one point: a per-run knob (rho, tau, eps) set on the controller, any other as an option."""
+    """Return the config of one point: a per-run knob (rho, tau, eps) set on the controller, any other as an option."""
     per_run = {k: float(v) for k, v in knobs.items() if k in PER_RUN_KNOBS}
     options = {k: v for k, v in knobs.items() if k not in per_run and k != "eps_factor"}
     cfg = with_controller(base, **per_run) if per_run else base
@@ -92,7 +92,7 @@ def point_config(base: TestbedConfig, knobs: dict) -> TestbedConfig:
 
 
 def batch_configs(job: FrontJob, idx) -> list[TestbedConfig]:
-    """The configs that run the points ``idx`` of ``job`` as one batch."""
+    """Return the configs that run the points ``idx`` of ``job`` as one batch."""
     if job.mode == "sweep":
         spec, key = SWEEPS[job.law]
         values = [float(job.knobs[i][key]) for i in idx]
@@ -136,7 +136,7 @@ def _pick(spec: dict, key: str, quick: bool):
 
 
 def _knobs(cfg: TestbedConfig, law: str, spec: dict, quick: bool) -> list[dict]:
-    """The knob values of every point of a built-in law (``[fronts.knobs]``)."""
+    """Return the knob values of every point of a built-in law (``[fronts.knobs]``)."""
     eps0 = resolved_eps(with_controller(cfg, eps=0.0), design(cfg).sb)
     knob = spec["knob"]
     if law == "proposed":
@@ -146,6 +146,10 @@ def _knobs(cfg: TestbedConfig, law: str, spec: dict, quick: bool) -> list[dict]:
             for tau in _pick(spec, "taus", quick)
         ]
     values = spec["quick"] if quick else spec.get("values", spec.get("factors"))
+    if values is None:
+        raise errors.ConfigError(
+            f"fronts.knobs.{law} = {spec!r} has neither 'values' nor 'factors'; allowed: a list of numbers in either"
+        )
     if knob == "eps":
         return [{"eps": float(f * eps0), "eps_factor": float(f)} for f in values]
     return [{knob: float(v)} for v in values]
@@ -197,8 +201,10 @@ def front_jobs(defn: Definition, plugins: dict[str, str], rule: metrics.StatusRu
 
 # ------------------------------------------------------------------------ run
 def run_front_job(job: FrontJob) -> list[dict]:
-    """The points of one job, in order; a batch that diverges is split in halves until each diverging run
-    stands alone (its point then has status "diverges" and no metrics).
+    """Run the points of one job and return them in order.
+
+    A batch that diverges is split in halves until each diverging run stands alone (its point then
+    has status "diverges" and no metrics).
     """
     return _run_points(job, list(range(len(job.knobs))))
 
@@ -279,8 +285,10 @@ def fronts_result(
     effects = {}
     for name in fr["effects"]:
         target = {}
-        per_law = {law: [] for law in laws if any(j.effect == name and j.law == law for j in jobs)}
-        for job, pts in zip(jobs, rows):
+        per_law: dict[str, list[dict]] = {
+            law: [] for law in laws if any(j.effect == name and j.law == law for j in jobs)
+        }
+        for job, pts in zip(jobs, rows, strict=True):
             if job.effect == name:
                 per_law[job.law] += pts
                 target[job.law] = job.target
@@ -325,8 +333,10 @@ def fronts_result(
 
 
 def disturbance_tv(cfg: TestbedConfig) -> float:
-    """TV of the disturbance d(t) over the metrics window, V/s: the TV_u a law needs to reject d alone (the
-    fronts' absolute tie band; 1.2-1.3 V/s for d = 2 sin t).
+    """Return the TV of the disturbance d(t) over the metrics window, V/s.
+
+    It is the TV_u a law needs to reject d alone (the fronts' absolute tie band; 1.2-1.3 V/s for
+    d = 2 sin t).
     """
     t1 = cfg.run.t_final
     t0 = min(CHATTER_WINDOW_START, t1 / 2)

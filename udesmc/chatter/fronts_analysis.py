@@ -49,6 +49,7 @@ class FrontPoint:
 
     @property
     def eligible(self) -> bool:
+        """Return whether the point counts on the front: it does not diverge and x, y are finite."""
         return (
             self.status != "diverges"
             and self.x is not None
@@ -58,37 +59,37 @@ class FrontPoint:
         )
 
 
+def _eligible_xy(points: list[FrontPoint]) -> dict[int, tuple[float, float]]:
+    """Return (x, y) of each eligible point by its index, ascending (eligible implies x and y are not None)."""
+    return {i: (p.x, p.y) for i, p in enumerate(points) if p.eligible and p.x is not None and p.y is not None}
+
+
 def pareto_indices(points: list[FrontPoint]) -> list[int]:
-    """Indices of the eligible points no other eligible point beats (<= in x and y, < in one), ascending."""
-    idx = [i for i, p in enumerate(points) if p.eligible]
+    """Return the indices of the eligible points no other eligible point beats (<= in x and y, < in one), ascending."""
+    xy = _eligible_xy(points)
     out = []
-    for i in idx:
-        pi = points[i]
-        beaten = any(
-            points[j].x <= pi.x and points[j].y <= pi.y and (points[j].x < pi.x or points[j].y < pi.y)
-            for j in idx
-            if j != i
-        )
+    for i, (xi, yi) in xy.items():
+        beaten = any(xj <= xi and yj <= yi and (xj < xi or yj < yi) for j, (xj, yj) in xy.items() if j != i)
         if not beaten:
             out.append(i)
     return out
 
 
 def front_value(points: list[FrontPoint], x: float) -> float:
-    """F(x) = min y over eligible points with accuracy <= x (inf below the law's best accuracy)."""
-    ys = [p.y for p in points if p.eligible and p.x <= x]
+    """Return F(x) = min y over eligible points with accuracy <= x (inf below the law's best accuracy)."""
+    ys = [y for x_i, y in _eligible_xy(points).values() if x_i <= x]
     return min(ys) if ys else math.inf
 
 
 def stable_range(points: list[FrontPoint]) -> tuple[float, float] | None:
-    """(smallest, largest) x of the stable points, or None without one."""
-    xs = [p.x for p in points if p.status == "stable" and p.eligible]
+    """Return the (smallest, largest) x of the stable points, or None without one."""
+    xs = [x for i, (x, _) in _eligible_xy(points).items() if points[i].status == "stable"]
     return (min(xs), max(xs)) if xs else None
 
 
 def _breakpoints(a: list[FrontPoint], b: list[FrontPoint], lo: float, hi: float) -> list[float]:
     xs = {lo, hi}
-    xs.update(p.x for p in a + b if p.eligible and lo <= p.x <= hi)
+    xs.update(x for pts in (a, b) for x, _ in _eligible_xy(pts).values() if lo <= x <= hi)
     return sorted(xs)
 
 
@@ -113,15 +114,16 @@ def dominates(a: list[FrontPoint], b: list[FrontPoint], tol: float = 0.0, floor:
 
 
 def summary(points: list[FrontPoint], x_ref: float, y_ref: float) -> float | None:
-    """The hypervolume S of the front against the reference point (x_ref, y_ref) in log10 axes (see the module
-    docstring); None when the law has no eligible point.
+    """Return the hypervolume S of the front against the reference point (x_ref, y_ref) in log10 axes.
+
+    See the module docstring; None when the law has no eligible point.
     """
-    xs = sorted({p.x for p in points if p.eligible and p.x < x_ref})
+    xs = sorted({x for x, _ in _eligible_xy(points).values() if x < x_ref})
     if not any(p.eligible for p in points):
         return None
     edges = xs + [x_ref]
     area = 0.0
-    for x0, x1 in zip(edges[:-1], edges[1:]):
+    for x0, x1 in zip(edges[:-1], edges[1:], strict=True):
         height = math.log10(y_ref) - math.log10(front_value(points, x0))
         area += max(0.0, height) * (math.log10(x1) - math.log10(x0))
     return area
@@ -130,8 +132,10 @@ def summary(points: list[FrontPoint], x_ref: float, y_ref: float) -> float | Non
 def analyse_effect(
     laws: dict[str, list[FrontPoint]], tol: float, x_ref: float, y_ref: float, floor: float = 0.0
 ) -> dict:
-    """Pareto and summary per law, the dominance pairs [A, B], the ties and the pairs without a common
-    stable range of one effect.
+    """Analyse the fronts of one effect.
+
+    Returns the Pareto and summary per law, the dominance pairs [A, B], the ties and the pairs
+    without a common stable range.
     """
     per_law = {
         name: {"pareto": pareto_indices(pts), "summary": summary(pts, x_ref, y_ref), "stable_range": stable_range(pts)}
@@ -155,8 +159,9 @@ def analyse_effect(
 
 
 def _equal(a: list[FrontPoint], b: list[FrontPoint], tol: float, floor: float = 0.0) -> bool:
-    """The fronts agree within +-tol (relative) plus ``floor`` over the common stable range."""
+    """Return whether the fronts agree within +-tol (relative) plus ``floor`` over the common stable range."""
     ra, rb = stable_range(a), stable_range(b)
+    assert ra is not None and rb is not None, "called only for fronts with a common stable range"
     lo, hi = max(ra[0], rb[0]), min(ra[1], rb[1])
     xs = _breakpoints(a, b, lo, hi)
     fa = np.array([front_value(a, x) for x in xs])

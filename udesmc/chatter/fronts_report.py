@@ -34,12 +34,14 @@ STYLE = {
 
 
 def figure_name(effect: str) -> str:
+    """Return the file name of the fronts figure of ``effect``."""
     return f"fronts_{effect}.png"
 
 
 def verdict(e: dict, a: str, b: str) -> str:
-    """One phrase for the pair (a, b) of one effect: dominance either way, tie, no common stable range, or
-    crossing fronts.
+    """Return one phrase for the pair (a, b) of one effect.
+
+    The phrase is dominance either way, tie, no common stable range, or crossing fronts.
     """
     if a not in e["laws"] or b not in e["laws"]:
         return "-"
@@ -90,7 +92,7 @@ def _switching_status(r: dict, law: str = "proposed", share: float = 0.01) -> di
 
 
 def claim_lines(r: dict) -> list[str]:
-    """The paper's claim judged from the fronts: per effect, the verdicts and the proposed law's switching."""
+    """Judge the paper's claim from the fronts: per effect, the verdicts and the proposed law's switching."""
     rows = []
     count = {"proposed dominates": 0, "sat dominates": 0, "tie": 0, "no verdict": 0, "fronts cross": 0}
     better_summary = ude_tie = 0
@@ -101,7 +103,7 @@ def claim_lines(r: dict) -> list[str]:
         count[key] += 1
         ude_tie += v[1] == "tie"
         summaries = {law: L["summary"] for law, L in e["laws"].items() if L["summary"] is not None}
-        best_law = max(summaries, key=summaries.get) if summaries else "-"
+        best_law = max(summaries, key=summaries.__getitem__) if summaries else "-"
         lo, hi, best = switching(e)
         if math.isfinite(best):
             best_share.append(best)
@@ -166,8 +168,10 @@ def claim_lines(r: dict) -> list[str]:
 
 
 def effect_figure(name: str, e: dict, r: dict):
-    """TV_u against RMS e_y of every law on one effect: all non-diverging points (filled: stable; open:
-    chatters), the front as a step line through its Pareto points.
+    """Plot TV_u against RMS e_y of every law on one effect.
+
+    All non-diverging points are drawn (filled: stable; open: chatters), and the front as a step line
+    through its Pareto points.
     """
     fig, axes = figure(1, 1, figsize=(8, 5.5))
     ax = axes

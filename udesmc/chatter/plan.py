@@ -190,6 +190,7 @@ class LinearCase:
 
     @property
     def name(self) -> str:
+        """Return the case's label, e.g. ``sec5_linear/lag=1ms,delay=0.5ms``."""
         return f"sec5_linear/lag={self.lag * 1e3:g}ms,delay={self.delay * 1e3:g}ms"
 
 
@@ -207,19 +208,22 @@ class LinearPlan:
 
 # ---------------------------------------------------------- derivations
 def with_controller(cfg: TestbedConfig, **changes) -> TestbedConfig:
+    """Return ``cfg`` with the controller fields in ``changes`` replaced."""
     return dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, **changes))
 
 
 def with_plant(cfg: TestbedConfig, **changes) -> TestbedConfig:
+    """Return ``cfg`` with the plant fields in ``changes`` replaced."""
     return dataclasses.replace(cfg, plant=dataclasses.replace(cfg.plant, **changes))
 
 
 def with_t_final(cfg: TestbedConfig, t_final: float) -> TestbedConfig:
+    """Return ``cfg`` with the run's final time ``t_final``, s."""
     return dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, t_final=float(t_final)))
 
 
 def with_sample_time(cfg: TestbedConfig, h: float) -> TestbedConfig:
-    """Controller sample time h; the physics step stays where it divides h (and is <= h), else becomes h."""
+    """Set the controller sample time h; the physics step stays where it divides h (and is <= h), else becomes h."""
     ratio = h / cfg.plant.timestep
     ts = min(cfg.plant.timestep, h) if abs(ratio - round(ratio)) < 1e-9 else h
     return with_plant(with_controller(cfg, sample_time=float(h)), timestep=float(ts))
@@ -349,7 +353,9 @@ def rig_variants(defn: Definition) -> list[tuple[str, TestbedConfig]]:
 
 
 def rig_prediction_tasks(defn: Definition) -> list[Task]:
-    """Per variant: the sign law, and where the sampled loop has a critical width eps*, the sat law at
+    """Return the rig prediction's tasks.
+
+    Per variant: the sign law, and where the sampled loop has a critical width eps*, the sat law at
     ``sat_fraction`` eps* and (on the analytic plant only: a MuJoCo scan costs minutes) a scan of widths
     around eps*.
     """
@@ -372,7 +378,7 @@ def rig_prediction_tasks(defn: Definition) -> list[Task]:
 
 
 def linear_plan(defn: Definition) -> LinearPlan:
-    """The Sec. 5 cases of the run, their W (delay rounded to samples, plus h/2 for the ZOH) and phi*."""
+    """Return the Sec. 5 cases of the run, their W (delay rounded to samples, plus h/2 for the ZOH) and phi*."""
     pl = defn.d["prediction"]["linear"]
     idx = defn.d["quick"]["linear_cases"] if defn.quick else list(range(len(pl["cases"])))
     setup = LinearSetup(
@@ -397,14 +403,14 @@ def linear_plan(defn: Definition) -> LinearPlan:
 
 
 def linear_job(lin: LinearPlan, law: str, cases: list[int], eps: list[float]) -> LinearJob:
-    """The Sec. 5 loop with ``law`` at the given cases (repeats allowed), element i with eps[i]."""
+    """Return the Sec. 5 loop with ``law`` at the given cases (repeats allowed), element i with eps[i]."""
     return LinearJob(
         law, tuple(lin.cases[i].lag for i in cases), tuple(lin.cases[i].delay for i in cases), tuple(eps), lin.setup
     )
 
 
 def linear_tasks(defn: Definition, lin: LinearPlan) -> list[Task]:
-    """The sign law and the sat law at ``sat_fraction`` phi* on every case; the first width scan."""
+    """Return the sign law and the sat law at ``sat_fraction`` phi* on every case; the first width scan."""
     every = list(range(len(lin.cases)))
     fraction = defn.d["prediction"]["linear"]["sat_fraction"]
     points = tuple(ScanPoint(i, f) for i in lin.scan_cases for f in lin.scan_factors)

@@ -128,7 +128,8 @@ def sliding_loop_response(
         out = close(1j * w, np.exp(-1j * w * delay) / (1j * w * lag + 1.0))
         return out if np.ndim(omega) else out[0]
 
-    W.order = n
+    # the loop's state dimension, for callers; set through __dict__ because Response is a plain Callable type
+    W.__dict__["order"] = n
     return W
 
 
@@ -154,9 +155,11 @@ class LimitCycle:
 
     @property
     def omega(self) -> float | None:
+        """Return the angular frequency of the cycle, rad/s (None without a cycle)."""
         return None if self.f_hz is None else 2.0 * np.pi * self.f_hz
 
     def as_dict(self) -> dict:
+        """Return the cycle as a JSON-ready dict: frequency in Hz, amplitude of sigma, method."""
         return {"f_ch_hz": self.f_hz, "amplitude": self.amplitude, "method": self.method}
 
 
@@ -215,24 +218,26 @@ def critical_boundary_layer(W: Response, c: float, w_min: float = 1e-1, w_max: f
 
 # -------------------------------------------------------------------------- LPRS
 def lprs_closed_form(A, B, C, omega) -> np.ndarray:
-    """Boiko's J(omega) for x' = A x + B u, y = C x (A invertible), docs/chatter-metrics.md:
+    """Return Boiko's J(omega) for x' = A x + B u, y = C x (A invertible).
+
+    From docs/chatter-metrics.md:
 
     Re J = -1/2 C [A^-1 + T (I - e^{AT})^-1 e^{AT/2}] B,
     Im J = (pi/4) C (I + e^{AT/2})^-1 (I - e^{AT/2}) A^-1 B,  T = 2 pi/omega.
     """
     A, B, C = np.asarray(A, float), np.asarray(B, float).reshape(-1), np.asarray(C, float).reshape(-1)
     n = A.shape[0]
-    I = np.eye(n)
+    eye = np.eye(n)
     Ainv_B = np.linalg.solve(A, B)
-    out = []
+    values = []
     for w in np.atleast_1d(omega):
         T = 2 * np.pi / w
         Eh = linalg.expm(A * T / 2)
         E = Eh @ Eh
-        re = -0.5 * C @ (Ainv_B + T * np.linalg.solve(I - E, Eh @ B))
-        im = np.pi / 4 * C @ np.linalg.solve(I + Eh, (I - Eh) @ Ainv_B)
-        out.append(re + 1j * im)
-    out = np.array(out)
+        re = -0.5 * C @ (Ainv_B + T * np.linalg.solve(eye - E, Eh @ B))
+        im = np.pi / 4 * C @ np.linalg.solve(eye + Eh, (eye - Eh) @ Ainv_B)
+        values.append(re + 1j * im)
+    out = np.array(values)
     return out if np.ndim(omega) else out[0]
 
 
@@ -247,7 +252,7 @@ def lprs_series(W: Response, omega, terms: int = SERIES_TERMS) -> np.ndarray:
     1/k^2 per term; the real (alternating) part is averaged over the last two
     partial sums to cancel the alternating tail.
     """
-    out = []
+    values = []
     k = np.arange(1, terms + 1)
     odd = k[::2]
     sgn = np.where(k % 2 == 1, 1.0, -1.0)
@@ -257,8 +262,8 @@ def lprs_series(W: Response, omega, terms: int = SERIES_TERMS) -> np.ndarray:
         partial = np.cumsum(re_terms[-2:]) + re_terms[:-2].sum()
         re = 0.5 * (partial[0] + partial[1])
         im = np.sum(W(odd * w).imag / odd)
-        out.append(re + 1j * im)
-    out = np.array(out)
+        values.append(re + 1j * im)
+    out = np.array(values)
     return out if np.ndim(omega) else out[0]
 
 
@@ -281,7 +286,7 @@ def lprs_relay(
     scan_terms: int = 501,
     scan_points: int = 400,
 ) -> LimitCycle:
-    """The relay limit cycle from the LPRS: Im J(Omega) = -pi b/(4 c); amplitude of the exact periodic sigma.
+    """Find the relay limit cycle from the LPRS: Im J(Omega) = -pi b/(4 c); amplitude of the exact periodic sigma.
 
     Im J is scanned on a log grid with ``scan_terms`` harmonics (its terms fall like 1/k^2, so the
     sign pattern is already right), then each bracket is refined by brentq with ``terms``
@@ -297,7 +302,7 @@ def lprs_relay(
     w = np.geomspace(w_min, w_max, scan_points)
     v = np.array([imj(x, odd_scan) for x in w])
     method = "LPRS (Boiko, series)"
-    for i in np.nonzero(np.sign(v[:-1]) * np.sign(v[1:]) < 0)[0]:
+    for i in np.nonzero(np.sign(v[:-1]) * np.sign(v[1:]) < 0)[0].tolist():
         lo, hi = w[max(i - 1, 0)], w[min(i + 2, len(w) - 1)]
         flo, fhi = imj(lo, odd), imj(hi, odd)
         if flo * fhi > 0:
@@ -338,7 +343,8 @@ def sampled_loop_response(
         out = close(z, z ** (-float(delay_samples)))
         return out if np.ndim(theta) else out[0]
 
-    Wd.sample_time = h
+    # the sample time, for callers; set through __dict__ because Response is a plain Callable type
+    Wd.__dict__["sample_time"] = h
     return Wd
 
 

@@ -24,8 +24,9 @@ __all__ = ["feasibility_figure", "markdown"]
 
 # ------------------------------------------------------------------ figure
 def feasibility_figure(fea: dict):
-    """Status of every cell over sample rate and tau, one panel per law and compute delay, with the rule's
-    boundary k + 1/tau = pi/(4 Delta).
+    """Plot the status of every cell over sample rate and tau.
+
+    One panel per law and compute delay, with the rule's boundary k + 1/tau = pi/(4 Delta).
     """
     laws = sorted({c["law"] for c in fea["cells"]})
     delays = sorted({c["compute_delay_samples"] for c in fea["cells"]})
@@ -310,8 +311,9 @@ def _claim(fronts: dict | None) -> list[str]:
 
 
 def markdown(defn: Definition, r: dict, elapsed: float, fronts: dict | None = None) -> str:
-    """chatter.md of the result ``r`` of the definition ``defn`` (a run of ``elapsed`` seconds), with the
-    claim judged from ``fronts`` (the fronts' result of the same run) when given.
+    """Return chatter.md of the result ``r`` of the definition ``defn`` (a run of ``elapsed`` seconds).
+
+    The claim is judged from ``fronts`` (the fronts' result of the same run) when given.
     """
     d, quick = defn.d, defn.quick
     laws = len(d["controllers"]["laws"]) + len(defn.plugins)

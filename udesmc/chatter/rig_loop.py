@@ -39,9 +39,10 @@ PREDICTED_LAWS = ("sign", "sat")
 
 
 def rig_loop_response(cfg: TestbedConfig, lag: float | None = None) -> prediction.Response:
-    """W(j w) from u_n to sigma for the rig config: its true plant in the nominal phase variables,
-    u_eq of eq. (7) fed back through the delay Delta = (n_compute + 1/2) h + actuator delay and,
-    with inductance, a first-order lag L_m/R_m.
+    """Return W(j w) from u_n to sigma for the rig config.
+
+    The loop is its true plant in the nominal phase variables, u_eq of eq. (7) fed back through the
+    delay Delta = (n_compute + 1/2) h + actuator delay and, with inductance, a first-order lag L_m/R_m.
     """
     des = design(cfg)
     true = true_parameters(cfg)
@@ -66,14 +67,16 @@ def _sampled_parts(cfg: TestbedConfig):
 
 
 def rig_sampled_response(cfg: TestbedConfig) -> prediction.Response:
-    """W_d(e^{j omega h}) of the sampled rig loop: exact ZOH of the true plant, delay of
-    n_compute + actuator_delay/h samples (rounded), u_eq of eq. (7) at the samples.
+    """Return W_d(e^{j omega h}) of the sampled rig loop.
+
+    The loop is the exact ZOH of the true plant, a delay of n_compute + actuator_delay/h samples
+    (rounded), and u_eq of eq. (7) at the samples.
     """
     return prediction.sampled_loop_response(*_sampled_parts(cfg))
 
 
 def rig_sampled_loop(cfg: TestbedConfig) -> biased_cycles.SampledLoop:
-    """The loop of :func:`rig_sampled_response` in state-space form, with the disturbance's input."""
+    """Return the loop of :func:`rig_sampled_response` in state-space form, with the disturbance's input."""
     return biased_cycles.SampledLoop.of_plant(*_sampled_parts(cfg))
 
 
@@ -149,7 +152,13 @@ def predict_rig(cfg: TestbedConfig, f_min_hz: float) -> dict | None:
         if not cycles:
             return {**cont.as_dict(), "alternatives": [hb.as_dict()], **extra}
         ref = cont.f_hz if cont.exists else cycles[0].f_hz
-        best = min(cycles, key=lambda cy: abs(math.log(cy.f_hz / ref)))
+        assert ref is not None, "an existing cycle has a frequency"
+
+        def log_distance(cy: prediction.LimitCycle) -> float:
+            assert cy.f_hz is not None, "a sampled relay cycle has a frequency"
+            return abs(math.log(cy.f_hz / ref))
+
+        best = min(cycles, key=log_distance)
         return {
             **best.as_dict(),
             "alternatives": [lp.as_dict(), hb.as_dict()],
@@ -168,7 +177,7 @@ def predict_rig(cfg: TestbedConfig, f_min_hz: float) -> dict | None:
 
 
 def _biased_sign(cfg: TestbedConfig, W, c: float, bias, w_min: float, w_max: float) -> dict | None:
-    """The sign law's cycle with the disturbance as a slowly varying bias over the metrics window.
+    """Predict the sign law's cycle with the disturbance as a slowly varying bias over the metrics window.
 
     Primary: the exact sampled loop, quasi-static over d(t) (:func:`udesmc.chatter.biased.windowed_cycle`);
     alternative: the continuous loop's asymmetric relay cycle at the bias of the predicted peak.

@@ -12,6 +12,7 @@ adds the chatter frequency where the rule finds a cycle.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,7 +48,7 @@ METRIC_KEYS = ("rms_sigma", "amplitude", "f_dominant_hz", "tv_rate", "hf_ratio",
 SIGMA_KEYS = ("rms_sigma", "amplitude", "zero_crossing_rate", "chatter_amplitude_hf")
 
 
-def _flat(chatter: dict, i: int | None = None) -> dict:
+def _flat(chatter: Mapping, i: int | None = None) -> dict:
     """Pick the METRIC_KEYS of a chatter mapping (element i of arrays, or scalars)."""
     pick = (lambda v: float(v[i])) if i is not None else float
     return {k: pick(chatter[k]) for k in METRIC_KEYS}
@@ -84,7 +85,7 @@ class LinearRow:
 
 
 def classify(row: RigRow, rule: metrics.StatusRule) -> str:
-    """The status of a run by :func:`udesmc.metrics.status` with the thresholds ``rule``.
+    """Return the status of a run by :func:`udesmc.metrics.status` with the thresholds ``rule``.
 
     "diverges": numerical divergence, |theta| beyond the watchdog, or a commanded voltage beyond
     ``rule.control_diverges_volts`` (an unstable loop whose growth the plant's inertia has not yet turned
@@ -94,6 +95,7 @@ def classify(row: RigRow, rule: metrics.StatusRule) -> str:
     if row.status == "diverges":
         return metrics.status(rule, diverged=True)
     m = row.metrics
+    assert m is not None, "a run that did not diverge has metrics"
     return metrics.status(
         rule,
         diverged=False,
@@ -105,9 +107,10 @@ def classify(row: RigRow, rule: metrics.StatusRule) -> str:
 
 
 def case_metrics(row: RigRow, rule: metrics.StatusRule) -> dict | None:
-    """The row's metrics with ``e_hf`` (= hf_ratio) and ``f_ch_hz``: the dominant frequency of the
-    applied voltage where the rule finds a cycle (:func:`udesmc.metrics.cycle_frequency`), else None
-    (not defined: no cycle).
+    """Return the row's metrics with ``e_hf`` (= hf_ratio) and ``f_ch_hz``.
+
+    ``f_ch_hz`` is the dominant frequency of the applied voltage where the rule finds a cycle
+    (:func:`udesmc.metrics.cycle_frequency`), else None (not defined: no cycle).
     """
     m = row.metrics
     if m is None:
@@ -168,7 +171,7 @@ def run_rig_job(job: RigJob) -> list[RigRow]:
 
 
 def run_linear_job(job: LinearJob, hf_ratio_threshold: float = metrics.StatusRule.hf_ratio_chatters) -> list[LinearRow]:
-    """The Sec. 5 true plant with per-element lag and delay, under the SMC of ``job.law`` (conventional surface).
+    """Run the Sec. 5 true plant with per-element lag and delay, under the SMC of ``job.law`` (conventional surface).
 
     ``f_ch_hz`` is the Welch peak of the command where the cycle is sustained and E_HF exceeds
     ``hf_ratio_threshold``, else None (the Sec. 5 input is not a voltage: the rule's volt floor does
@@ -177,8 +180,14 @@ def run_linear_job(job: LinearJob, hf_ratio_threshold: float = metrics.StatusRul
     st = job.setup
     h = st.sample_time
     n_delay = np.rint(np.asarray(job.delays_s) / h).astype(int)
+    # one width per batch element (the controller broadcasts eps); ControllerConfig.eps is annotated float only
     cfg = ControllerConfig(
-        law=job.law, surface="conventional", k=st.k, rho=st.rho, eps=np.asarray(job.eps, float), sample_time=h
+        law=job.law,
+        surface="conventional",
+        k=st.k,
+        rho=st.rho,
+        eps=np.asarray(job.eps, float),  # type: ignore[arg-type]
+        sample_time=h,
     )
     ctl = SlidingModeController(cfg, SEC5_A, SEC5_B, SEC5_S, batch=len(job.lags))
     run = lagged_loop.simulate_lagged(
@@ -206,10 +215,10 @@ def run_linear_job(job: LinearJob, hf_ratio_threshold: float = metrics.StatusRul
 
 
 def run_job(job: RigJob | LinearJob) -> list:
-    """The rows of one job."""
+    """Run one job and return its rows."""
     return run_linear_job(job) if isinstance(job, LinearJob) else run_rig_job(job)
 
 
 def run_jobs(jobs: list, workers: int) -> list[list]:
-    """The rows of every job, in the order given, on ``workers`` processes."""
+    """Run every job on ``workers`` processes and return their rows, in the order given."""
     return map_or_serial(run_job, jobs, workers)

@@ -70,9 +70,10 @@ def run_chatter(
     defn = plan.Definition.parse(definition or plan.load_chatter_definition(), quick, plugins)
     d = defn.d
     rules = metrics.StatusRule(**d["classify"])
-    lin = plan.linear_plan(defn) if "study" in parts else None
+    lin = None
     lin_tasks, tasks = [], []
     if "study" in parts:
+        lin = plan.linear_plan(defn)
         lin_tasks = plan.linear_tasks(defn, lin)
         tasks = (
             lin_tasks
@@ -96,9 +97,10 @@ def run_chatter(
             writer.figure(fronts_report.figure_name(name), fronts_report.effect_figure(name, e, fronts_result))
         writer.text("fronts.md", fronts_report.markdown(fronts_result, fronts_result["elapsed_s"]))
     if tasks:
-        done = list(zip(tasks, rows[:n_lin] + rows[n_lin + len(front_jobs) :]))
+        assert lin is not None, "the study's tasks exist only with the study part, which builds the linear plan"
+        done = list(zip(tasks, rows[:n_lin] + rows[n_lin + len(front_jobs) :], strict=True))
         refined_tasks, refined_rows = _refined(d, lin, done, workers)
-        done += list(zip(refined_tasks, refined_rows))
+        done += list(zip(refined_tasks, refined_rows, strict=True))
         result = _study_result(defn, lin, done, rules)
         writer.json("chatter.json", result)
         writer.figure("chatter_feasibility.png", feasibility_figure(result["feasibility"]))
@@ -125,9 +127,9 @@ def _study_result(defn: plan.Definition, lin: plan.LinearPlan, done, rules: metr
 
 # ------------------------------------------------------------- the layer-width scans
 def bracket(values, sustained):
-    """(largest width that still chatters, smallest width that does not) from a batched scan."""
-    chat = [v for v, s in zip(values, sustained) if s]
-    calm = [v for v, s in zip(values, sustained) if not s]
+    """Return (largest width that still chatters, smallest width that does not) from a batched scan."""
+    chat = [v for v, s in zip(values, sustained, strict=True) if s]
+    calm = [v for v, s in zip(values, sustained, strict=True) if not s]
     lo = max(chat) if chat else None
     hi = min([v for v in calm if lo is None or v > lo], default=None)
     return lo, hi
@@ -138,7 +140,7 @@ def _linear_scan(lin: plan.LinearPlan, done) -> dict[int, list[tuple[float, bool
     by_case: dict[int, list] = {}
     for task, rows in done:
         if isinstance(task.key, plan.LinearScanKey):
-            for p, row in zip(task.key.points, rows):
+            for p, row in zip(task.key.points, rows, strict=True):
                 by_case.setdefault(p.case, []).append((p.factor * lin.phi_star[p.case], row.sustained))
     return by_case
 
@@ -150,7 +152,7 @@ def _rig_scans(done) -> dict[str, tuple[float, list[tuple[float, bool]]]]:
         if isinstance(task.key, plan.RigScanKey):
             k = task.key
             pairs = out.setdefault(k.variant, (k.eps_star, []))[1]
-            pairs += [(f * k.eps_star, row.chatters_or_diverges) for f, row in zip(k.factors, rows)]
+            pairs += [(f * k.eps_star, row.chatters_or_diverges) for f, row in zip(k.factors, rows, strict=True)]
     return out
 
 
@@ -318,7 +320,7 @@ def _feasibility(d: dict, done, rules) -> dict:
         if not isinstance(task.key, plan.FeasibilityKey):
             continue
         key = task.key
-        for tau, cfg, row in zip(key.taus, task.job.configs, rows):
+        for tau, cfg, row in zip(key.taus, task.job.configs, rows, strict=True):
             k = cfg.controller.k  # the rule depends on the runs' k (one for the whole map)
             k_runs = k if k_runs is None else k_runs
             h = 1.0 / key.rate_hz

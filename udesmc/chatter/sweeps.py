@@ -63,6 +63,7 @@ class LQRSweep(LQR):
         self._K1 = self.K[:, 0].copy()
 
     def step(self, t: float, y: np.ndarray) -> np.ndarray:
+        """Return u = -K_i (y_i - [r, 0, 0, 0]) of every run i, with its own gain row K_i."""
         r = self.reference(t)
         u = -np.einsum("ij,ij->i", y, self.K)
         u += self._K1 * r

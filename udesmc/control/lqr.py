@@ -103,6 +103,8 @@ class LQR:
         ``theta_ref`` (the setpoint r, rad).
     """
 
+    _K1: float | np.ndarray  # one per run in udesmc.chatter.sweeps.LQRSweep
+
     def __init__(self, ctx: ControllerContext):
         A = np.asarray(ctx.A, dtype=float)
         n = A.shape[0]

@@ -92,6 +92,10 @@ class SuperTwisting(ModelFollowingSMC):
 
     law = "sign"  # the engine computes sigma and u_eq of the sign law; its switching term is replaced
     signals = None  # a plain attribute here (the base class reads the engine's)
+    # the bound and the gains: one per run in udesmc.chatter.sweeps.SuperTwistingSweep
+    L: float | np.ndarray
+    k1: float | np.ndarray
+    k2: float | np.ndarray
 
     def __init__(self, ctx: ControllerContext):
         super().__init__(ctx)
