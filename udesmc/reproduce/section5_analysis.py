@@ -11,6 +11,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -120,10 +121,10 @@ def calibrate(d: dict, batches: dict[str, Batch], results: dict[str, BatchResult
     """
     b, r = batches["calibration"], results["calibration"].metrics["rms_sigma"]
     paper = d["paper"]["table1"]
-    scores = {}
+    scores: dict[tuple[float, float, float], list[float]] = {}
     for i, e in enumerate(b.elements):
-        rho_c, amp, freq, dn, eps = e.tag.split("/")
-        point = (float(rho_c), float(amp), float(freq))
+        rho_text, amp_text, freq_text, dn, eps = e.tag.split("/")
+        point = (float(rho_text), float(amp_text), float(freq_text))
         errs = scores.setdefault(point, [])
         if paper.get(dn, {}).get(eps):
             errs.append(math.log10(max(r[i], 1e-300) / paper[dn][eps]) ** 2)
@@ -137,7 +138,7 @@ def calibrate(d: dict, batches: dict[str, Batch], results: dict[str, BatchResult
 
 
 def is_default(best: dict, s: Setup) -> bool:
-    """True if the calibrated values equal the defaults for every disturbance."""
+    """Return whether the calibrated values equal the defaults for every disturbance."""
     return best["rho"] == s.rho and all(
         dist.kind == "constant"
         or (dist.amplitude == best["amplitude"] and dist.frequency_rad_s == best["frequency_rad_s"])
@@ -148,7 +149,7 @@ def is_default(best: dict, s: Setup) -> bool:
 def ratio_per_decade(row: dict, eps_values) -> dict:
     """{"e1-e2": (rms(e2) / rms(e1)) ** (1 / log10(e2 / e1))} for consecutive eps of one Table 1 row."""
     out = {}
-    for e1, e2 in zip(eps_values[:-1], eps_values[1:]):
+    for e1, e2 in zip(eps_values[:-1], eps_values[1:], strict=True):
         r1, r2 = row.get(key(e1), float("nan")), row.get(key(e2), float("nan"))
         out[f"{key(e1)}-{key(e2)}"] = (r2 / r1) ** (1.0 / math.log10(e2 / e1)) if r1 > 0 and r2 > 0 else float("nan")
     return out
@@ -173,9 +174,9 @@ def _readings(d: dict, s: Setup, batches, results) -> dict:
         b = batches["sat" if name == "standard" else f"readings/{name}"]
         m = results[b.name].metrics
 
-        def per_entry(values):
+        def per_entry(values, batch=b):
             return {
-                dn: {key(eps): float(values[b.index(f"{dn}/{key(eps)}")]) for eps in eps_values}
+                dn: {key(eps): float(values[batch.index(f"{dn}/{key(eps)}")]) for eps in eps_values}
                 for dn in d["table1"]["disturbances"]
             }
 
@@ -238,7 +239,7 @@ def _step_convergence(batches, results) -> dict:
     """Every table entry at half the step against the reported one."""
     pb, pr = batches["proposed"], results["proposed"].metrics
     h_sat, h_prop = results["half/sat"].metrics["rms_sigma"], results["half/proposed"].metrics["rms_sigma"]
-    conv = []
+    conv: list[dict[str, Any]] = []
     for j, e in enumerate(batches["half/sat"].elements):
         a, b2 = float(results["sat"].metrics["rms_sigma"][j]), float(h_sat[j])
         conv.append({"run": f"sat/{e.tag}", "rms": a, "rms_half_step": b2, "relative_change": abs(b2 - a) / a})
@@ -291,9 +292,9 @@ def analyse(
         "integrator_policy": s.integrator_policy,
         "integrator_rule": s.integrator_rule,
         "sat_reading": f"{READING_FORMULAS['standard']} (docs/paper-errata.md, item 1)",
-        "table2_law": "proposed (eq. 31-32), first-order UDE, eps = %g" % d["table2"]["eps"],
+        "table2_law": f"proposed (eq. 31-32), first-order UDE, eps = {d['table2']['eps']:g}",
         "table3_ude_law": "proposed (eq. 31-32) with the first- / second-order UDE inside the layer",
-        "fig3_law": "ude1 (eq. 18 / eq. 24-25, no switching), tau = %g s" % d["fig3"]["tau"],
+        "fig3_law": f"ude1 (eq. 18 / eq. 24-25, no switching), tau = {d['fig3']['tau']:g} s",
         "rms_variable": "sigma = s x over rms_window",
         "bounds_mu": bounds_mu,
         "step_convergence": step_conv,

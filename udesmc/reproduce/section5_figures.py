@@ -19,19 +19,19 @@ def write_figures(writer: ReportWriter, d: dict, s: Setup, batches, results) -> 
     panels = [
         (
             "section5_fig2_sat.png",
-            "Fig. 2: sat boundary layer, eps = %g" % t3["eps"],
+            f"Fig. 2: sat boundary layer, eps = {t3['eps']:g}",
             results["sat"],
             sat_b.index(f"{t3['disturbance']}/{key(t3['eps'])}"),
         ),
         (
             "section5_fig4_ude1.png",
-            "Fig. 4: proposed, first-order UDE, tau = %g s" % t3["tau"],
+            f"Fig. 4: proposed, first-order UDE, tau = {t3['tau']:g} s",
             results["proposed"],
             prop_b.index(f"table2/{t3['disturbance']}/{key(t3['tau'])}"),
         ),
         (
             "section5_fig5_ude2.png",
-            "Fig. 5: proposed, second-order UDE, tau = %g s" % t3["tau"],
+            f"Fig. 5: proposed, second-order UDE, tau = {t3['tau']:g} s",
             results["proposed"],
             prop_b.index("table3/ude2"),
         ),
@@ -56,11 +56,13 @@ def write_figures(writer: ReportWriter, d: dict, s: Setup, batches, results) -> 
         writer.figure(name, fig)
     r3 = results["fig3"]
     fig, ax = figure(1, 2, figsize=(10, 3.5))
-    for i, (label, a) in enumerate(zip(("conventional surface (eq. 18)", "modified surface (eq. 25)"), ax)):
+    for i, (label, a) in enumerate(
+        zip(("conventional surface (eq. 18)", "modified surface (eq. 25)"), ax, strict=True)
+    ):
         tr = r3.traces[i]
         a.plot(tr["t_head"], tr["u_head"])
         a.set_title(label)
         a.set_xlabel("t [s]")
         a.set_ylabel("u")
-    fig.suptitle("Fig. 3: initial control of the first-order UDE-SMC, tau = %g s" % d["fig3"]["tau"])
+    fig.suptitle(f"Fig. 3: initial control of the first-order UDE-SMC, tau = {d['fig3']['tau']:g} s")
     writer.figure("section5_fig3_initial_control.png", fig)

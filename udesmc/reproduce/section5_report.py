@@ -42,11 +42,11 @@ def _claim(ok: bool) -> str:
 
 def _increasing(row: dict, values) -> bool:
     vals = [row[key(v)] for v in values]
-    return all(a < b for a, b in zip(vals[:-1], vals[1:]))
+    return all(a < b for a, b in zip(vals[:-1], vals[1:], strict=True))
 
 
 def _times(v: float) -> str:
-    """A factor for prose: 4 significant digits, no exponent below 1e6 ("1000x", "2.971x")."""
+    """Format a factor for prose: 4 significant digits, no exponent below 1e6 ("1000x", "2.971x")."""
     return f"{v:.0f}x" if 1e3 <= abs(v) < 1e6 else f"{fmt(v, 4)}x"
 
 
@@ -55,7 +55,7 @@ def _ude_name(order: int) -> str:
 
 
 def _largest(table: dict) -> float:
-    """The largest finite value of a {disturbance: {key: value}} table (NaN if none)."""
+    """Return the largest finite value of a {disturbance: {key: value}} table (NaN if none)."""
     return max((v for row in table.values() for v in row.values() if math.isfinite(v)), default=float("nan"))
 
 
@@ -193,8 +193,8 @@ def markdown(d: dict, s: Setup, r: Section5Analysis, results, elapsed: float, qu
     ]
     if quick:
         lines += [
-            "**Quick mode**: sample time %g s, run length %g s; numbers differ slightly from the full run."
-            % (s.sample_time, s.t_final),
+            f"**Quick mode**: sample time {s.sample_time:g} s, run length {s.t_final:g} s; numbers differ slightly "
+            "from the full run.",
             "",
         ]
     sat_grows = all(_increasing(t1[dn], d1["eps"]) for dn in t1)

@@ -10,6 +10,7 @@ results is :mod:`udesmc.reproduce.section5_analysis`.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import time
 from dataclasses import dataclass, field, replace
@@ -104,7 +105,7 @@ class Setup:
         return float(np.linalg.pinv(self.b[:, None])[0] @ self.delta_b)
 
     def element(self, disturbance: Disturbance, **values) -> Element:
-        """An :class:`Element` with the definition's rho, gate variable and integrator policy, and ``values``."""
+        """Return an :class:`Element` with the definition's rho, gate variable and integrator policy, and ``values``."""
         base = Element(
             disturbance, rho=self.rho, gate_variable=self.gate_variable, integrator_policy=self.integrator_policy
         )
@@ -135,6 +136,8 @@ class Batch:
 
 @dataclass
 class BatchResult:
+    """What a run of one :class:`Batch` gives: its metrics per element, the time axis, the kept traces, seconds."""
+
     name: str
     metrics: dict = field(default_factory=dict)  # name -> (N,) array
     t: np.ndarray | None = None
@@ -213,7 +216,7 @@ def run_batch(batch: Batch) -> BatchResult:
 def run_all(batches: dict[str, Batch], workers: int) -> dict[str, BatchResult]:
     """Run the batches, the longest first, on ``workers`` processes."""
     order = sorted(batches, key=lambda k: -len(batches[k].elements) * batches[k].t_final / batches[k].sample_time)
-    return dict(zip(order, map_or_serial(run_batch, [batches[k] for k in order], workers)))
+    return dict(zip(order, map_or_serial(run_batch, [batches[k] for k in order], workers), strict=True))
 
 
 # --------------------------------------------------------------------------- setup
@@ -233,7 +236,7 @@ FIXED = {
 
 
 def _check_definition(d: dict) -> None:
-    """The runner reads the laws of each artifact from its own code: refuse a definition that says otherwise."""
+    """Refuse a definition whose laws differ from the runner's (it reads each artifact's laws from its own code)."""
     for (sec, key), want in FIXED.items():
         if d[sec].get(key) != want:
             raise errors.ConfigError(
@@ -276,10 +279,15 @@ def _check_definition(d: dict) -> None:
 
 
 def read_setup(d: dict, quick: bool) -> Setup:
-    """The values every batch needs, with --quick applied; checked."""
+    """Return the values every batch needs, with --quick applied; checked."""
     _check_definition(d)
     plant, ctl, run = d["plant"], d["controller"], d["run"]
     q = d.get("quick", {}) if quick else {}
+    window = tuple(float(v) for v in q.get("rms_window", run["rms_window"]))
+    if len(window) != 2:
+        raise errors.ConfigError(
+            f"rms_window = {window!r} is not allowed; allowed: (start, end) with 0 <= start < end <= t_final"
+        )
     s = Setup(
         A=np.array(plant["A"], float),
         b=np.array(plant["b"], float),
@@ -296,7 +304,7 @@ def read_setup(d: dict, quick: bool) -> Setup:
         sample_time=float(q.get("sample_time", ctl["sample_time"])),
         integration_step=float(q.get("integration_step", run["integration_step"])),
         t_final=float(q.get("t_final", run["t_final"])),
-        rms_window=tuple(float(v) for v in q.get("rms_window", run["rms_window"])),
+        rms_window=(window[0], window[1]),
         hf_cutoff_hz=float(run["hf_cutoff_hz"]),
         disturbances={name: Disturbance(**spec) for name, spec in d["disturbances"].items()},
     )
@@ -309,15 +317,23 @@ def read_setup(d: dict, quick: bool) -> Setup:
 
 
 def key(v: float) -> str:
-    """The JSON key of an eps or tau value ("0.02", "2")."""
+    """Return the JSON key of an eps or tau value ("0.02", "2")."""
     return f"{v:g}"
 
 
 # --------------------------------------------------------------------------- batches
 def _table_batches(d: dict, s: Setup, calibrated: dict | None) -> tuple[Batch, Batch]:
-    """The sat batch (Table 1) and the proposed batch (Table 2, Table 3's ude2 and, uncalibrated, the ablation)."""
-    common = dict(
-        setup=s, sample_time=s.sample_time, integration_step=s.integration_step, t_final=s.t_final, window=s.rms_window
+    """Return the sat batch and the proposed batch.
+
+    The sat batch runs Table 1; the proposed batch Table 2, Table 3's ude2 and, uncalibrated, the ablation.
+    """
+    batch = functools.partial(
+        Batch,
+        setup=s,
+        sample_time=s.sample_time,
+        integration_step=s.integration_step,
+        t_final=s.t_final,
+        window=s.rms_window,
     )
     dist = s.disturbances
     t1, t2, t3, ab = d["table1"], d["table2"], d["table3"], d["ablation"]
@@ -373,8 +389,8 @@ def _table_batches(d: dict, s: Setup, calibrated: dict | None) -> tuple[Batch, B
     sat_traces = ([e.tag for e in sat_el].index(f"{t3['disturbance']}/{key(t3['eps'])}"),)
     prefix = "" if calibrated is None else "calibrated/"
     return (
-        Batch(prefix + "sat", "sat", sat_el, traces=sat_traces, **common),
-        Batch(prefix + "proposed", "proposed", tuple(prop_el), traces=prop_traces, **common),
+        batch(prefix + "sat", "sat", sat_el, traces=sat_traces),
+        batch(prefix + "proposed", "proposed", tuple(prop_el), traces=prop_traces),
     )
 
 

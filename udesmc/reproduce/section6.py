@@ -146,7 +146,8 @@ def _figure_name(fig_no: int, tau: float) -> str:
 
 def _figures(writer, d, results):
     taus = d["runs"]["taus"]
-    for fig_no, tau in zip((7, 8), taus):
+    # the paper's Figs. 7 and 8 show the first two taus; a definition may list fewer or more
+    for fig_no, tau in zip((7, 8), taus, strict=False):
         fig, ax = figure(6, 1, figsize=(8, 12), sharex=True)
         for plant, style in (("mujoco", "-"), ("analytic", ":")):
             res, i = results[f"{plant}/proposed/tau={tau:g}"]
@@ -225,7 +226,8 @@ def _markdown(d, r, timing, elapsed, quick) -> str:
         f"{cfg['reference']['kind']} of {cfg['reference']['amplitude']:g} rad.",
         f"- Sliding vector s = {np.round(a['sliding_vector'], 4).tolist()} (poles {a['sliding_poles']}), "
         f"s b = {a['sb']:.6g}; k = {cfg['controller']['k']:g}, rho = {cfg['controller']['rho']:g} V, "
-        f"alpha = {cfg['controller']['alpha']:g} 1/s, eps = {a['boundary_layer_width']:.4g} ({a['boundary_layer_rule']}).",
+        f"alpha = {cfg['controller']['alpha']:g} 1/s, eps = {a['boundary_layer_width']:.4g} "
+        f"({a['boundary_layer_rule']}).",
         f"- Controller sample time {cfg['controller']['sample_time']:g} s (ZOH); MuJoCo timestep "
         f"{cfg['plant']['timestep']:g} s, {a['mujoco_plant']}; analytic plant: {a['analytic_plant']}.",
         "",
@@ -289,8 +291,8 @@ def _markdown(d, r, timing, elapsed, quick) -> str:
             "## Physics gap",
             "",
             f"With the linear spring and ideal sensors the only difference between the two plants is the +-10 V "
-            f"amplifier limit (the analytic plant has none) and the physics integrator. At tau = {fine * 1e3:g} ms the RMS of "
-            f"y - y_m differs by {100 * gap:.3g} %, and the MuJoCo run spends "
+            "amplifier limit (the analytic plant has none) and the physics integrator. "
+            f"At tau = {fine * 1e3:g} ms the RMS of y - y_m differs by {100 * gap:.3g} %, and the MuJoCo run spends "
             f"{100 * mj['saturation_fraction']:.2f} % of the time in voltage saturation. The unmodelled-dynamics "
             "effects (sampling, delay, quantization, inductance, friction, nonlinear springs) are studied by "
             "`udesmc chatter`.",
@@ -301,12 +303,13 @@ def _markdown(d, r, timing, elapsed, quick) -> str:
             "ratio against: the claims above are checked qualitatively.",
             '- r(t), the sliding vector, rho, eps, alpha and the meaning of "40 % uncertainty" are not given; '
             "our choices are listed below and in docs/assumptions.md.",
-            "- Eq. (47)'s input gain 10007 is a misprint (17622 from the parameters, paper-errata item 2); the design model uses 17622.",
+            "- Eq. (47)'s input gain 10007 is a misprint (17622 from the parameters, paper-errata item 2); "
+            "the design model uses 17622.",
             "",
             "## Figures",
             "",
         ]
-        + [f"![Fig. {n}]({_figure_name(n, tau)})\n" for n, tau in zip((7, 8), d["runs"]["taus"])]
+        + [f"![Fig. {n}]({_figure_name(n, tau)})\n" for n, tau in zip((7, 8), d["runs"]["taus"], strict=False)]
         + [
             "The MuJoCo runs are also in `section6.rrd` side by side (`rerun section6.rrd`).",
             "",

@@ -31,12 +31,20 @@ def _markdown(r: dict, elapsed: float) -> str:
         "",
         "| check | measured | target | result |",
         "|---|---|---|---|",
-        f"| A, B from mjd_transitionFD (Euler, exact inverse) vs eq. (41): max relative error (non-zero entries) | {r['max_relative_error']:.3g} | <= {t['max_relative_error']:g} | {mark(ok['max_relative_error'])} |",
-        f"| A, B of the RK4 step (finite differences of mj_step, matrix logarithm): max relative error | {r['max_relative_error_rk4_logm']:.3g} | <= {t['max_relative_error']:g} | {mark(ok['max_relative_error'])} |",
-        f"| frequency response V -> y, 0.1-50 Hz: max gain error | {fr['gain_error_db_max']:.3g} dB | <= {t['gain_error_db_max']:g} dB | {mark(ok['gain_error_db_max'])} |",
-        f"| frequency response V -> y, 0.1-50 Hz: max phase error | {fr['phase_error_deg_max']:.3g} deg | <= {t['phase_error_deg_max']:g} deg | {mark(ok['phase_error_deg_max'])} |",
-        f"| {STEP_VOLTS} V step, {STEP_DURATION_S} s, vs lsim: max relative error | {r['step_response_max_error']:.3g} | <= {t['step_response_max_error']:g} | {mark(ok['step_response_max_error'])} |",
-        f"| springs variant: stiffness at alpha = 0 vs closed-form Ks | {ks['springs_model']:.6g} vs {ks['closed_form']:.6g} N m/rad ({ks['relative_error']:.2g}) | <= {t['spring_stiffness_relative_error']:.0%} | {mark(ok['spring_stiffness'])} |",
+        "| A, B from mjd_transitionFD (Euler, exact inverse) vs eq. (41): max relative error (non-zero entries) | "
+        f"{r['max_relative_error']:.3g} | <= {t['max_relative_error']:g} | {mark(ok['max_relative_error'])} |",
+        "| A, B of the RK4 step (finite differences of mj_step, matrix logarithm): max relative error | "
+        f"{r['max_relative_error_rk4_logm']:.3g} | <= {t['max_relative_error']:g} | {mark(ok['max_relative_error'])} |",
+        f"| frequency response V -> y, 0.1-50 Hz: max gain error | {fr['gain_error_db_max']:.3g} dB | "
+        f"<= {t['gain_error_db_max']:g} dB | {mark(ok['gain_error_db_max'])} |",
+        f"| frequency response V -> y, 0.1-50 Hz: max phase error | {fr['phase_error_deg_max']:.3g} deg | "
+        f"<= {t['phase_error_deg_max']:g} deg | {mark(ok['phase_error_deg_max'])} |",
+        f"| {STEP_VOLTS} V step, {STEP_DURATION_S} s, vs lsim: max relative error | "
+        f"{r['step_response_max_error']:.3g} | <= {t['step_response_max_error']:g} | "
+        f"{mark(ok['step_response_max_error'])} |",
+        "| springs variant: stiffness at alpha = 0 vs closed-form Ks | "
+        f"{ks['springs_model']:.6g} vs {ks['closed_form']:.6g} N m/rad ({ks['relative_error']:.2g}) | "
+        f"<= {t['spring_stiffness_relative_error']:.0%} | {mark(ok['spring_stiffness'])} |",
         "",
         f"Poles, MuJoCo: {fmt_poles(r['poles_mujoco'])}  ",
         f"Poles, analytic: {fmt_poles(r['poles_analytic'])}",
@@ -56,9 +64,11 @@ def _markdown(r: dict, elapsed: float) -> str:
         "",
         "## Springs variant",
         "",
-        f"Rate and initial tension scaled by {ks['scale_applied']:.6f} so that Ks equals K_stiff = {ks['closed_form']:.6g} N m/rad. "
+        f"Rate and initial tension scaled by {ks['scale_applied']:.6f} so that Ks equals "
+        f"K_stiff = {ks['closed_form']:.6g} N m/rad. "
         f"Unscaled Quanser springs: model {q['springs_model']:.6g} vs closed form {q['closed_form']:.6g} N m/rad "
-        f"(relative error {q['relative_error']:.2g}). At +30 deg the springs give {ks['torque_at_30deg']['springs_model']:.4g} N m, "
+        f"(relative error {q['relative_error']:.2g}). "
+        f"At +30 deg the springs give {ks['torque_at_30deg']['springs_model']:.4g} N m, "
         f"the linear spring {ks['torque_at_30deg']['linear']:.4g} N m. Plot: `model_validation_springs.png`.",
         "",
         f"Run time {elapsed:.1f} s.",
@@ -80,7 +90,7 @@ def _spring_plot(result: ValidationResult):
 
 
 def _config_report(config_file) -> tuple[dict, str]:
-    """The linearisation check of a config's true plant (``--config``): the JSON document and its Markdown."""
+    """Run the linearisation check of a config's true plant (``--config``): the JSON document and its Markdown."""
     from udesmc.rig.validate import linear_check
     from udesmc.testbed import config as cfgmod
     from udesmc.testbed.scenario import model_options, true_parameters
@@ -117,8 +127,8 @@ def validate_model(out: str | os.PathLike = "results", config_file=None) -> list
     """
     writer = ReportWriter(out)
     if config_file is not None:
-        result, text = _config_report(config_file)
-        writer.json("model_validation_config.json", result)
+        check, text = _config_report(config_file)
+        writer.json("model_validation_config.json", check)
         writer.text("model_validation_config.md", text)
         return writer.commit()
     start = time.perf_counter()
