@@ -31,6 +31,7 @@ amplitude over sqrt(2) against the floor predicts ``chatters``.
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import numpy as np
 
@@ -39,6 +40,7 @@ from udesmc.control.model_following import ModelFollowingSMC
 from udesmc.estimation import linear, rule
 from udesmc.estimation.estimated import EstimatedController
 from udesmc.lti import zoh
+from udesmc.plants import Plant
 from udesmc.rig import analytic
 from udesmc.signals import Disturbance, DisturbanceBank, Reference
 from udesmc.testbed.config import TestbedConfig
@@ -107,6 +109,7 @@ def _noise_variance(config: TestbedConfig) -> float:
 def predict_row(config: TestbedConfig, rule_: metrics.StatusRule) -> dict:
     """Predict one ``LAW+ESTIMATOR`` run (module docstring): ``status``, its ``reason`` and the numbers."""
     parts = build([config], engine="analytic")
+    plant = cast(Plant, parts.plant)  # Assembly.plant is typed object; build() always puts a Plant there
     ctrl = parts.controller
     try:
         if not isinstance(ctrl, EstimatedController):
@@ -120,11 +123,12 @@ def predict_row(config: TestbedConfig, rule_: metrics.StatusRule) -> dict:
         At, Bt = analytic.theta_alpha_model(true)
         An, Bn = analytic.theta_alpha_model(parts.design.nominal)
         delay = config.plant.computation_delay_samples
-        levant = ctrl.designs is None
-        if levant:
+        designs = ctrl.designs
+        levant = designs is None
+        if designs is None:
             design, select = linear.exact_state()
         else:
-            design, select = ctrl.designs[0], rule.select_matrix(info["name"])
+            design, select = designs[0], rule.select_matrix(info["name"])
         loop = linear.closed_loop(At, Bt[:, 0], h, design, select, lin, delay)
         eig = linear.largest_eigenvalue(loop.A, h)
         eig_nominal = linear.largest_eigenvalue(linear.closed_loop(An, Bn[:, 0], h, design, select, lin, delay).A, h)
@@ -185,7 +189,7 @@ def predict_row(config: TestbedConfig, rule_: metrics.StatusRule) -> dict:
             return {**out, "status": "chatters", "reason": f"noise {noise_hf:.3g} V above 20 Hz >= {floor:g} V"}
         return {**out, "status": "stable", "reason": f"|lambda| = {eig['abs']:.4f}, noise {noise_hf:.3g} V"}
     finally:
-        parts.plant.close()
+        plant.close()
 
 
 def _levant_noise(ctrl, lin, config: TestbedConfig, h: float) -> tuple[float, float]:

@@ -11,8 +11,9 @@ e_hat and the UDE combine and the disturbance model. Every run carries the linea
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
-from udesmc import errors
+from udesmc import errors, metrics
 from udesmc.control.registry import BUILTIN, controller_class, resolve_path
 from udesmc.estimation import ESTIMATORS, split_law
 from udesmc.testbed import config as cfgmod
@@ -63,9 +64,11 @@ def estimator_sets(d: dict, scenario: str) -> list[str]:
     return list(extra[scenario]["set"])
 
 
-def row_config(
-    d: dict, scenario: str, law: str, est: str, quick: bool, extra=(), base=None
-) -> cfgmod.TestbedConfig:
+#: one run of ``udesmc compare``: (key, config, status rule, whether the law follows the reference model)
+RunItem = tuple[tuple[str, ...], cfgmod.TestbedConfig, metrics.StatusRule, bool]
+
+
+def row_config(d: dict, scenario: str, law: str, est: str, quick: bool, extra=(), base=None) -> cfgmod.TestbedConfig:
     """Return the config of ``law`` behind ``est`` on an estimator scenario of ``d`` over ``base``.
 
     The quick overrides come first; ``base`` is the user's base config (``compare --config``), by default
@@ -77,14 +80,15 @@ def row_config(
     return dataclasses.replace(config, controller=dataclasses.replace(ctl, law=law, estimator=est))
 
 
-def estimator_items(d: dict, rows: dict, quick: bool, rule, base=None) -> list:
+def estimator_items(d: dict, rows: dict, quick: bool, rule, base=None) -> list[RunItem]:
     """Return the runs (key, config, rule, follows) of every row on every scenario and of the ablation over ``base``."""
     est = d.get("estimators", {})
-    items = []
+    items: list[RunItem] = []
     for name, (law, e) in rows.items():
         follows = bool(getattr(controller_class(law), "follows_reference_model", False))
         for scenario in est.get("scenarios", []):
-            items.append((("estimators", name, scenario), row_config(d, scenario, law, e, quick, base=base), rule, follows))
+            cfg = row_config(d, scenario, law, e, quick, base=base)
+            items.append((("estimators", name, scenario), cfg, rule, follows))
     ab = est.get("ablation", {})
     for name in ab.get("rows", []):
         law, e = split_law(name)
@@ -102,7 +106,7 @@ def estimator_results(d: dict, rows: dict, done) -> dict:
     """Return the ``estimators`` part of compare.json (rows, runs, ablation, agreement) from the finished runs."""
     est = d.get("estimators", {})
     extra = est.get("extra_scenarios", {})
-    out = {
+    out: dict[str, Any] = {
         "scenarios": {
             s: (
                 {"set": d["scenarios"][s]["set"], "source": d["scenarios"][s]["source"]}

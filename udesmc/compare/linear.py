@@ -36,7 +36,7 @@ __all__ = ["loop_matrix", "largest_eigenvalue", "smc_linear_gain", "linear_check
 
 
 def _filter(h: float, cutoff_hz: float, damping: float):
-    """(a, b, c, d) of the sensor layer's own discretised high-pass filter."""
+    """Return (a, b, c, d) of the sensor layer's own discretised high-pass filter."""
     s = Sensors(SensorConfig(velocity="highpass", highpass_cutoff_hz=cutoff_hz, highpass_damping=damping), h, 1)
     return s._ad, s._bd, s._cd, s._dd  # noqa: SLF001 - the same matrices the simulation applies
 
@@ -65,7 +65,7 @@ def loop_matrix(A, B, G, h: float, cutoff_hz: float | None = None, damping: floa
 
 
 def largest_eigenvalue(M: np.ndarray, h: float) -> dict:
-    """The eigenvalue of largest magnitude: ``abs``, and its frequency ``hz`` = |angle|/(2 pi h)."""
+    """Return the eigenvalue of largest magnitude: ``abs``, and its frequency ``hz`` = |angle|/(2 pi h)."""
     ev = np.linalg.eigvals(M)
     lam = ev[int(np.argmax(np.abs(ev)))]
     return {"abs": float(abs(lam)), "hz": float(abs(np.angle(lam)) / (2 * math.pi * h))}

@@ -166,6 +166,7 @@ def _sampling_alone(res: dict) -> list[str]:
 
 
 def markdown(res: dict) -> str:
+    """Return compare.md of the comparison's results ``res`` (:func:`udesmc.compare.runner.run_compare`)."""
     lines = [
         f"# {res['title']}",
         "",

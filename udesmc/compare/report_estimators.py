@@ -29,6 +29,10 @@ def _s(v, digits=3) -> str:
     return fmt(v, digits)
 
 
+#: the estimator's disturbance model by its ``order`` (any other value, None included, names none)
+_MODEL_NAMES: dict[object, str] = {1: "e constant", 2: "e ramp"}
+
+
 def estimator_knob(info: dict | None) -> str:
     """Return the estimator's numbers in one cell: w_o, L or the rate bound, the combination and the model."""
     if not info:
@@ -41,7 +45,7 @@ def estimator_knob(info: dict | None) -> str:
     else:
         unit = "V/s^2" if info.get("order") == 2 else "V/s"
         knob = "rate bound " + ", ".join(f"{v:g}" for v in dict.fromkeys(info["rate_bounds"])) + f" {unit}"
-    order = {1: "e constant", 2: "e ramp"}.get(info.get("order"), "")
+    order = _MODEL_NAMES.get(info.get("order"), "")
     return f"{name}: {knob}, {info.get('combine')}" + (f", {order}" if name != "levant" else "")
 
 

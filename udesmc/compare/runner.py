@@ -27,7 +27,7 @@ import time
 
 from udesmc import __version__, errors, metrics
 from udesmc.compare.estimator_check import agrees, predict_row
-from udesmc.compare.estimators import estimator_items, estimator_results, estimator_rows
+from udesmc.compare.estimators import RunItem, estimator_items, estimator_results, estimator_rows
 from udesmc.compare.linear import linear_check
 from udesmc.control.registry import BUILTIN, controller_class, plugin_laws
 from udesmc.parallel import map_or_serial
@@ -51,7 +51,7 @@ ZOOM_S = (2.0, 2.25)
 
 
 def scenario_config(d: dict, scenario: str, law: str, quick: bool, extra=(), base=None) -> cfgmod.TestbedConfig:
-    """The testbed config of ``law`` on ``scenario`` of definition ``d`` over ``base`` (quick overrides first)."""
+    """Return the config of ``law`` on ``scenario`` of definition ``d`` over ``base`` (quick overrides first)."""
     sets = [*(d["quick"]["set"] if quick else []), *d["scenarios"][scenario]["set"], *extra]
     config = cfgmod.apply_overrides(base or cfgmod.TestbedConfig(), sets)
     return dataclasses.replace(config, controller=dataclasses.replace(config.controller, law=law))
@@ -124,7 +124,7 @@ def _with_prediction(entry: dict, config, rule) -> dict:
 def run_compare(
     controllers=(), quick: bool = False, workers: int = 2, definition: dict | None = None, base=None
 ) -> dict:
-    """The results dict of the comparison (``traces`` holds the step responses for the figure).
+    """Run the comparison and return its results dict (``traces`` holds the step responses for the figure).
 
     ``base``: the config every scenario's settings apply to (``--config``; default the Sec. 6 defaults).
     """
@@ -143,7 +143,7 @@ def run_compare(
     follows = {
         name: bool(getattr(controller_class(law), "follows_reference_model", False)) for name, law in laws.items()
     }
-    items = []
+    items: list[RunItem] = []
     for scenario in d["scenarios"]:  # the paper scenario (10 kHz) first: the slowest runs start first
         for name, law in laws.items():
             items.append(

@@ -28,6 +28,7 @@ import numpy as np
 
 from udesmc import jit
 from udesmc.control.laws import ESTIMATOR_SIGNALS
+from udesmc.estimation.observer import ObserverDesign
 
 __all__ = ["EstimatedController", "EstimatedState", "ESTIMATE_SIGNALS"]
 
@@ -82,10 +83,10 @@ class EstimatedController:
         self.batch = getattr(inner, "batch", est_state.xhat.shape[0])
         self.follows_reference_model = bool(getattr(inner, "follows_reference_model", False))
         self._names = ESTIMATE_SIGNALS if self.has_e else ESTIMATE_SIGNALS[:4]
-        self._signals = {}
+        self._signals: dict[str, np.ndarray] = {}
         #: the observer design of each run (:class:`~udesmc.estimation.observer.ObserverDesign`; None for the
         #: differentiator), for the linear check
-        self.designs = None
+        self.designs: list[ObserverDesign] | None = None
 
     # ------------------------------------------------------------------ protocol
     @property
