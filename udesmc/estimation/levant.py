@@ -107,8 +107,12 @@ LevantState = jit.state(
 )
 
 
-def new_levant_state(lipschitz, T, h: float, batch: int) -> LevantState:
-    """Return the kernel state of N = ``batch`` runs with bound(s) ``lipschitz`` (rad/s^4) at sample time h."""
+def new_levant_state(lipschitz, T, h: float, batch: int):
+    """Return the :data:`LevantState` of N = ``batch`` runs with bound(s) ``lipschitz`` (rad/s^4) at sample time h.
+
+    (No return annotation: ``LevantState`` is a namedtuple class made at import time by
+    :func:`udesmc.jit.state`, which a type checker cannot use as a type.)
+    """
     L = np.broadcast_to(np.asarray(lipschitz, dtype=float), (batch,))
     if not np.all(np.isfinite(L) & (L > 0)):
         raise errors.ConfigError(f"Levant's bound L = {L.tolist()!r} is not allowed; allowed: finite numbers > 0")

@@ -24,6 +24,7 @@ from udesmc.control.smc_kernel import EXT_ADD, EXT_REPLACE
 from udesmc.estimation import COMBINES, ESTIMATORS, WITH_E, levant, observer, rule
 from udesmc.estimation.estimated import EstimatedController
 from udesmc.rig import analytic
+from udesmc.rig.parameters import RigParameters
 
 __all__ = ["DEFAULT_RESOLUTION", "EstimatorSettings", "estimator_settings", "resolved", "wrap"]
 
@@ -130,6 +131,16 @@ def _law_settings(ctx: ControllerContext) -> dict:
     }
 
 
+def _nominal(settings: EstimatorSettings, ctx: ControllerContext) -> RigParameters:
+    """Return the rig's model of ``ctx``, which every estimator but "measured" needs."""
+    if ctx.nominal is None:
+        raise errors.ConfigError(
+            f"controller.estimator = {settings.name!r} needs the rig's model; allowed: a rig scenario, "
+            "or controller.estimator = 'measured'"
+        )
+    return ctx.nominal
+
+
 def resolved(settings: EstimatorSettings, ctx: ControllerContext, combine: str) -> dict:
     """Return the numbers the estimator runs with.
 
@@ -145,7 +156,7 @@ def resolved(settings: EstimatorSettings, ctx: ControllerContext, combine: str) 
         if np.any(w == 0):  # the rule on the law's equivalent control and e_hat (its k and sliding poles), the
             # same observer whatever the combination (the ablation compares combinations at one w_o)
             w0 = rule.eso_bandwidth(
-                ctx.nominal,
+                _nominal(settings, ctx),
                 ctx.sample_time,
                 settings.resolution,
                 "proposed",
@@ -162,7 +173,7 @@ def resolved(settings: EstimatorSettings, ctx: ControllerContext, combine: str) 
             w = np.where(w == 0, w0, w)
         out["bandwidths"] = w.tolist()
     elif settings.name == "levant":
-        bound = rule.levant_bound(ctx.nominal, settings.voltage_limit, settings.disturbance)
+        bound = rule.levant_bound(_nominal(settings, ctx), settings.voltage_limit, settings.disturbance)
         L = np.where(w == 0, bound, levant.lipschitz_from_bandwidth(w, settings.resolution))
         out["lipschitz"] = L.tolist()
         out["bandwidths"] = ((L / settings.resolution) ** 0.25).tolist()
@@ -179,14 +190,9 @@ def wrap(settings: EstimatorSettings, ctx: ControllerContext, build_inner: Calla
     """
     if settings.name == "measured":
         return build_inner(ctx)
-    if ctx.nominal is None:
-        raise errors.ConfigError(
-            f"controller.estimator = {settings.name!r} needs the rig's model; allowed: a rig scenario, "
-            "or controller.estimator = 'measured'"
-        )
+    nominal = _nominal(settings, ctx)
     N, h = ctx.batch, ctx.sample_time
     law = _law_settings(ctx)
-    nominal = ctx.nominal
     T = analytic.phase_variable_transform(nominal)
     info = resolved(settings, ctx, settings.combine)
     if settings.name == "levant":
@@ -214,11 +220,14 @@ def wrap(settings: EstimatorSettings, ctx: ControllerContext, build_inner: Calla
     estimate = Estimate(settings.name, "feed", st.xhat, st.zhat, st.ehat if has_e else None)
     inner = build_inner(dataclasses.replace(ctx, estimate=estimate))
     combine = settings.combine
-    takes = callable(getattr(inner, "external_estimate", None))
+    method = getattr(inner, "external_estimate", None)  # optional in the controller protocol
+    external_estimate = method if callable(method) else None
     if combine == "auto":
-        combine = "replace" if has_e and takes and inner.external_estimate(0) is not None else "feed"
+        takes_e = has_e and external_estimate is not None and external_estimate(0) is not None
+        combine = "replace" if takes_e else "feed"
     if combine in ("replace", "both"):
-        ext = inner.external_estimate(EXT_REPLACE if combine == "replace" else EXT_ADD) if takes else None
+        mode = EXT_REPLACE if combine == "replace" else EXT_ADD
+        ext = external_estimate(mode) if external_estimate is not None else None
         if ext is None:
             raise errors.ConfigError(
                 f"controller.estimator_combine = {combine!r} is not allowed with controller.law = "
