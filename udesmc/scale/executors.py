@@ -46,13 +46,15 @@ SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss")
 
 
 def max_workers() -> int:
-    """The largest --workers: ``MAX_WORKERS_PER_CPU`` x the CPU count."""
+    """Return the largest --workers: ``MAX_WORKERS_PER_CPU`` x the CPU count."""
     return MAX_WORKERS_PER_CPU * (os.cpu_count() or 1)
 
 
 def check_scheduler(address: str) -> str:
-    """``address`` if it is a Dask scheduler address that accepts a connection within
-    ``CONNECT_TIMEOUT_S`` (``scheme://HOST:PORT`` or ``HOST:PORT``, scheme in ``SCHEDULER_SCHEMES``).
+    """Return ``address`` if it is a Dask scheduler address that accepts a connection in time.
+
+    The address is ``scheme://HOST:PORT`` or ``HOST:PORT``, with a scheme in ``SCHEDULER_SCHEMES``,
+    and must accept a connection within ``CONNECT_TIMEOUT_S``.
     """
     allowed = f"allowed: {' or '.join(s + '://HOST:PORT' for s in SCHEDULER_SCHEMES)} of a scheduler you trust"
     text = str(address).strip()
@@ -114,7 +116,7 @@ def _sigint_ignored():
 
 @contextlib.contextmanager
 def make_executor(kind: str = "local", workers: int | None = None, scheduler: str | None = None):
-    """A ``concurrent.futures.Executor`` (context manager) of the given kind."""
+    """Open a ``concurrent.futures.Executor`` (context manager) of the given kind."""
     errors.choice("--executor", kind, EXECUTORS)
     check_workers(workers)
     if kind == "local":

@@ -37,6 +37,7 @@ import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.stats import qmc
@@ -130,6 +131,7 @@ class Specification:
         errors.positive("saturation_fraction_max", self.saturation_fraction_max, allow_zero=True)
 
     def met(self, metrics: dict | None) -> bool:
+        """Return whether one run's metrics meet the specification (a diverged run, None, does not)."""
         if metrics is None:
             return False
         return (
@@ -163,9 +165,11 @@ def batch_size_for(
     workers: int = 1,
     keep_trajectories: bool = True,
 ) -> int:
-    """Plants per batch: ``requested``, at most ``ceil(n / workers)`` (every worker gets a batch) and
-    capped by ``MEMORY_BUDGET_BYTES`` for this run length (online metrics keep
-    :data:`~udesmc.scale.online.BYTES_PER_PLANT_SAMPLE`, a full trajectory ``BYTES_PER_PLANT_SAMPLE``).
+    """Return the plants per batch: ``requested``, at most ``ceil(n / workers)``, and capped by memory.
+
+    ``ceil(n / workers)`` gives every worker a batch; the cap is ``MEMORY_BUDGET_BYTES`` for this run
+    length (online metrics keep :data:`~udesmc.scale.online.BYTES_PER_PLANT_SAMPLE`, a full trajectory
+    ``BYTES_PER_PLANT_SAMPLE``).
     """
     if not isinstance(requested, (int, np.integer)) or requested < 1:
         raise errors.ConfigError(f"batch_size = {requested!r} is not allowed; allowed: an integer >= 1")
@@ -191,9 +195,9 @@ def stepping() -> str:
 
 
 def check_controllers(controllers) -> dict[str, tuple[str, str | None]]:
-    """``--controller`` values -> (the ``controller.law`` each runs, its estimator); every class is loaded and
-    checked before any run.
+    """Map the ``--controller`` values to (the ``controller.law`` each runs, its estimator).
 
+    Every class is loaded and checked before any run.
     A file path is made absolute against the working directory; ``LAW+ESTIMATOR`` (``proposed+eso``) runs the
     law behind that estimator, a plain name with the base config's ``controller.estimator`` (None).
     """
@@ -220,7 +224,7 @@ def check_controllers(controllers) -> dict[str, tuple[str, str | None]]:
 def _plant_config(base: cfgmod.TestbedConfig, law, factors: np.ndarray, names) -> cfgmod.TestbedConfig:
     law, est = law if isinstance(law, tuple) else (law, None)
     unc = dict(base.plant.uncertainty)
-    unc.update({k: float(v) for k, v in zip(names, factors)})
+    unc.update({k: float(v) for k, v in zip(names, factors, strict=True)})
     ctl = dataclasses.replace(base.controller, law=law)
     return dataclasses.replace(
         base,
@@ -230,8 +234,9 @@ def _plant_config(base: cfgmod.TestbedConfig, law, factors: np.ndarray, names) -
 
 
 def _run_batch(configs, keep: bool):
-    """Metrics (None where diverged) and decimated traces of one batch; a
-    diverging batch is split until the diverging plant is alone.
+    """Run one batch and return its metrics (None where diverged) and decimated traces.
+
+    A diverging batch is split until the diverging plant is alone.
     """
     try:
         if keep:
@@ -265,8 +270,9 @@ def _run_batch(configs, keep: bool):
 
 
 def warm_up(config: cfgmod.TestbedConfig) -> None:
-    """Load the compiled loop in this process (a 32-sample run of ``config``), so that forked workers
-    start with it instead of each loading it from the disk cache.
+    """Load the compiled loop in this process (a 32-sample run of ``config``).
+
+    Forked workers then start with it instead of each loading it from the disk cache.
     """
     if jit.available():
         h = config.controller.sample_time
@@ -292,7 +298,7 @@ def metric_value(m: dict | None, key: str) -> float:
     """
     if m is None:
         return math.nan
-    v = m
+    v: Any = m  # a nested dict, then the metric's value
     for part in METRICS[key][0]:
         v = v[part]
     return math.nan if v is None else float(v)
@@ -357,7 +363,7 @@ def run_montecarlo(
         law = controllers[i]
         runs[law][start : start + len(m)] = m
         traces[law][start : start + len(tr)] = tr
-    out = {
+    out: dict[str, Any] = {
         "n": n,
         "seed": seed,
         "sampling": sampling,
@@ -371,7 +377,7 @@ def run_montecarlo(
         "batch_size": size,
         "workers": min(workers, len(tasks)),
         "base_config": base.to_dict(),
-        "plants": [dict(zip(FACTORS, map(float, f))) for f in factors],
+        "plants": [dict(zip(FACTORS, map(float, f), strict=True)) for f in factors],
         "controllers": {},
         "elapsed_s": time.perf_counter() - t0,
     }
@@ -391,7 +397,7 @@ def run_montecarlo(
                 "metrics": ms[worst],
                 "meets_spec": bool(met[worst]),
             },
-            "runs": [{"meets_spec": bool(ok), "metrics": m} for ok, m in zip(met, ms)],
+            "runs": [{"meets_spec": bool(ok), "metrics": m} for ok, m in zip(met, ms, strict=True)],
         }
     if keep_trajectories:
         out["traces"] = traces

@@ -18,9 +18,12 @@ runs it this way.
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 
 from udesmc import metrics
+from udesmc.plants import Plant
 from udesmc.simulation.rig import simulate_rig
 from udesmc.testbed import scenario
 from udesmc.testbed.results import RunMetrics, TrackingRMS
@@ -118,12 +121,13 @@ class OnlineMetrics:
 def run_online(configs, stepping: str = "auto", base_dir=None) -> list[RunMetrics]:
     """Run the configs as one batch keeping no trajectory; the metrics of each run."""
     parts = scenario.build(configs, stepping=stepping, base_dir=base_dir)
+    plant = cast(Plant, parts.plant)  # Assembly.plant is typed object; build() always puts a Plant there
     cfg = configs[0]
     samples = int(round(cfg.run.t_final / cfg.controller.sample_time)) + 1
     acc = OnlineMetrics(len(configs), np.arange(samples) * cfg.controller.sample_time)
     try:
         simulate_rig(
-            parts.plant,
+            plant,
             parts.controller,
             parts.sensors,
             parts.disturbance,
@@ -135,5 +139,5 @@ def run_online(configs, stepping: str = "auto", base_dir=None) -> list[RunMetric
             on_block=acc,
         )
     finally:
-        parts.plant.close()
+        plant.close()
     return acc.result()

@@ -118,7 +118,7 @@ def run_points(base: cfgmod.TestbedConfig, points: list[dict]) -> list:
 
 
 def _attempt(base, point) -> dict:
-    """The record of one point run alone, or {"status": "raised", ...} when its run raises."""
+    """Run one point alone and return its record, or {"status": "raised", ...} when its run raises."""
     try:
         return run_points(base, [point])[0]
     except Exception as exc:  # noqa: BLE001 - the sweep retries it and records it
@@ -139,8 +139,9 @@ def batch_key(config: cfgmod.TestbedConfig) -> str:
 
 
 def batches(base: cfgmod.TestbedConfig, todo: list, workers: int) -> list[list]:
-    """``todo`` ((id, point) pairs) grouped by :func:`batch_key`, each group cut into batches of about
-    ``len(group) / workers`` (at most ``BATCH_SIZE``), in the order of the points.
+    """Group ``todo`` ((id, point) pairs) by :func:`batch_key` and cut each group into batches.
+
+    A batch has about ``len(group) / workers`` points (at most ``BATCH_SIZE``), in the order of the points.
     """
     from udesmc.scale import montecarlo
 
@@ -161,7 +162,7 @@ def read_results(path, skipped: list | None = None) -> dict[str, dict]:
     not a record with a string ``id`` is skipped, and its line number appended to
     ``skipped`` when given.
     """
-    out = {}
+    out: dict[str, dict] = {}
     p = Path(path)
     if not p.exists():
         return out
@@ -280,13 +281,13 @@ def run_sweep(
                     if isinstance(exc, errors.ControllerCodeError):
                         rec["traceback"] = exc.traceback_text  # the user's code: keep where it failed
                     results = [rec] * len(items)
-                for (pid, pt), res in zip(items, results):
+                for (pid, pt), res in zip(items, results, strict=True):
                     finish(pid, pt, attempt, res)
     return counts
 
 
 def _one(task, base, point) -> list:
-    """A per-point task as a batch of one."""
+    """Run a per-point task as a batch of one."""
     return [task(base, point)]
 
 

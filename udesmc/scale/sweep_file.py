@@ -93,7 +93,7 @@ def _key_path(key: str) -> list[str]:
 
 
 def apply_point(base: cfgmod.TestbedConfig, point: dict) -> cfgmod.TestbedConfig:
-    """``base`` with the point's values (keys as in ``--set``)."""
+    """Return ``base`` with the point's values (keys as in ``--set``)."""
     data: dict = {}
     for key, value in point.items():
         parts = _key_path(key)
@@ -107,8 +107,10 @@ def apply_point(base: cfgmod.TestbedConfig, point: dict) -> cfgmod.TestbedConfig
 
 
 def _resolve_laws(base: cfgmod.TestbedConfig, fields: dict, folder: Path) -> tuple[cfgmod.TestbedConfig, dict]:
-    """The base and the fields with every ``file.py:Class`` law made absolute (against the working
-    directory, else the sweep file's folder) and every law's class loaded and checked.
+    """Return the base and the fields with every ``file.py:Class`` law made absolute.
+
+    A path is made absolute against the working directory, else the sweep file's folder; every law's
+    class is loaded and checked.
     """
     law = base.controller.law
     if ":" in law:
@@ -127,7 +129,7 @@ def _resolve_laws(base: cfgmod.TestbedConfig, fields: dict, folder: Path) -> tup
 
 
 def point_id(point: dict, base: cfgmod.TestbedConfig | None = None) -> str:
-    """A stable id of a point (its sorted JSON, and the base config when given), 16 hex digits.
+    """Return a stable id of a point (its sorted JSON, and the base config when given), 16 hex digits.
 
     With ``base``, changing the sweep's base configuration changes every id, so a
     resumed sweep never takes results computed on another base for finished work.
@@ -137,7 +139,7 @@ def point_id(point: dict, base: cfgmod.TestbedConfig | None = None) -> str:
 
 
 def load_sweep(path) -> tuple[cfgmod.TestbedConfig, list[dict], int]:
-    """(base config, points, retries) of a sweep file; every point checked."""
+    """Load a sweep file: return (base config, points, retries), every point checked."""
     p = Path(path)
     data = cfgmod.read_toml(path, "FILE.toml")
     unknown = set(data) - {"sweep", "fields"}
@@ -187,7 +189,7 @@ def load_sweep(path) -> tuple[cfgmod.TestbedConfig, list[dict], int]:
     base, fields = _resolve_laws(base, fields, p.resolve().parent)
     keys = list(fields)
     if mode == "grid":
-        points = [dict(zip(keys, combo)) for combo in itertools.product(*(fields[k] for k in keys))]
+        points = [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*(fields[k] for k in keys))]
     else:
         samples = sw.get("samples")
         if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
