@@ -10,7 +10,6 @@ results is :mod:`udesmc.reproduce.section5_analysis`.
 
 from __future__ import annotations
 
-import functools
 import itertools
 import time
 from dataclasses import dataclass, field, replace
@@ -283,11 +282,7 @@ def read_setup(d: dict, quick: bool) -> Setup:
     _check_definition(d)
     plant, ctl, run = d["plant"], d["controller"], d["run"]
     q = d.get("quick", {}) if quick else {}
-    window = tuple(float(v) for v in q.get("rms_window", run["rms_window"]))
-    if len(window) != 2:
-        raise errors.ConfigError(
-            f"rms_window = {window!r} is not allowed; allowed: (start, end) with 0 <= start < end <= t_final"
-        )
+    w0, w1 = (float(v) for v in q.get("rms_window", run["rms_window"]))
     s = Setup(
         A=np.array(plant["A"], float),
         b=np.array(plant["b"], float),
@@ -304,13 +299,12 @@ def read_setup(d: dict, quick: bool) -> Setup:
         sample_time=float(q.get("sample_time", ctl["sample_time"])),
         integration_step=float(q.get("integration_step", run["integration_step"])),
         t_final=float(q.get("t_final", run["t_final"])),
-        rms_window=(window[0], window[1]),
+        rms_window=(w0, w1),
         hf_cutoff_hz=float(run["hf_cutoff_hz"]),
         disturbances={name: Disturbance(**spec) for name, spec in d["disturbances"].items()},
     )
     errors.positive("sample_time", s.sample_time)
     errors.positive("t_final", s.t_final)
-    w0, w1 = s.rms_window
     if not 0 <= w0 < w1 <= s.t_final + 1e-9:
         raise errors.ConfigError(f"rms_window = {s.rms_window!r} is not allowed; allowed: 0 <= start < end <= t_final")
     return s
@@ -323,18 +317,8 @@ def key(v: float) -> str:
 
 # --------------------------------------------------------------------------- batches
 def _table_batches(d: dict, s: Setup, calibrated: dict | None) -> tuple[Batch, Batch]:
-    """Return the sat batch and the proposed batch.
-
-    The sat batch runs Table 1; the proposed batch Table 2, Table 3's ude2 and, uncalibrated, the ablation.
-    """
-    batch = functools.partial(
-        Batch,
-        setup=s,
-        sample_time=s.sample_time,
-        integration_step=s.integration_step,
-        t_final=s.t_final,
-        window=s.rms_window,
-    )
+    """Return the sat batch (Table 1) and the proposed one (Table 2, Table 3's ude2, uncalibrated the ablation)."""
+    common = (s, s.sample_time, s.integration_step, s.t_final, s.rms_window)  # Batch's fields after the elements
     dist = s.disturbances
     t1, t2, t3, ab = d["table1"], d["table2"], d["table3"], d["ablation"]
 
@@ -389,8 +373,8 @@ def _table_batches(d: dict, s: Setup, calibrated: dict | None) -> tuple[Batch, B
     sat_traces = ([e.tag for e in sat_el].index(f"{t3['disturbance']}/{key(t3['eps'])}"),)
     prefix = "" if calibrated is None else "calibrated/"
     return (
-        batch(prefix + "sat", "sat", sat_el, traces=sat_traces),
-        batch(prefix + "proposed", "proposed", tuple(prop_el), traces=prop_traces),
+        Batch(prefix + "sat", "sat", sat_el, *common, traces=sat_traces),
+        Batch(prefix + "proposed", "proposed", tuple(prop_el), *common, traces=prop_traces),
     )
 
 
