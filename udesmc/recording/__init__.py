@@ -1,4 +1,4 @@
-"""Rerun recordings of closed-loop runs: time series, a 3D scene of the rig, a blueprint.
+r"""Rerun recordings of closed-loop runs: time series, a 3D scene of the rig, a blueprint.
 
 This package is the only part of udesmc that imports :mod:`rerun` (rerun-sdk 0.41); the
 rest of the project hands it plain numpy arrays in :class:`RunRecording` objects. Its
@@ -23,7 +23,7 @@ Entity tree
 -----------
 With one run the entities sit at the root; with several, every entity of a run is
 prefixed by :func:`entity_prefix` of the run's name (``"mujoco/proposed/tau=0.001"`` ->
-``mujoco/proposed/tau\\=0.001/...``). The time series are ``tracking/{y, y_m, r, error}``,
+``mujoco/proposed/tau\=0.001/...``). The time series are ``tracking/{y, y_m, r, error}``,
 ``angles/{theta, alpha}``, ``control/{voltage, limit_upper, limit_lower, u_eq, u_n,
 branch}``, ``sliding/{sigma, sigma_star}``, ``estimator/{e_true, e_hat, error}``,
 ``disturbance/d`` and ``controller/<name>`` for a controller's own signals; the scene is

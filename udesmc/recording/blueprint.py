@@ -1,5 +1,6 @@
-"""The default layout of a recording: rig and description on the left, the views of the
-catalog on the right, one row per question.
+"""The default layout of a recording: rig and description on the left, the catalog's views on the right.
+
+The views of the catalog are in one row per question.
 
 Layout of one run (1600 x 1000 in mind)::
 
@@ -72,7 +73,7 @@ def rig_eye(geometry, target_height: float | None = None) -> tuple[tuple, tuple]
 
 
 def readable_range(lo: float, hi: float) -> tuple[float, float]:
-    """A y range around [lo, hi] in which the viewer labels at least two ticks.
+    """Return a y range around [lo, hi] in which the viewer labels at least two ticks.
 
     The viewer labels ticks at powers of ten only (0, +-10 for sigma's +-6.9, none but 0
     otherwise); the range is the data's, 4 % padded, widened to the enclosing multiples
@@ -100,11 +101,12 @@ def _finite_bounds(v: np.ndarray):
 
 
 def _y_ranges(runs: list[CheckedRun], plans: list[list[PlannedView]], extra: dict) -> dict[str, tuple]:
-    """Per view name: a :func:`readable_range` over every run's recorded samples (every
-    ``series_stride``-th) of the series in it.
+    """Return per view name a :func:`readable_range` of the recorded samples of the series in it.
+
+    The range covers every run's recorded samples (every ``series_stride``-th).
     """
     ranges: dict[str, list[float]] = {}
-    for run, plan in zip(runs, plans):
+    for run, plan in zip(runs, plans, strict=True):
         rows = kept_rows(run.run.sample_offset, run.time.size, run.run.series_stride)
         for view in plan:
             if view.kind != "series":
@@ -135,8 +137,9 @@ def _views_of_run(run: CheckedRun, plan: list[PlannedView], y_ranges: dict):
         )
     )
     designed: list[DesignedView] = []
-    rows: dict[str, list] = {}
+    rows: dict[str, dict[int, list]] = {}  # group -> column -> (view, share)
     for view in plan:
+        obj: rrb.View
         contents = tuple("/" + run.path(k) for k in view.keys)
         if view.kind == "state":
             obj = rrb.StateTimelineView(name=view.name, origin="/", contents=list(contents), time_view=t_axis)
@@ -175,7 +178,7 @@ def build_blueprint(
     extra_series: dict[str, dict] | None = None,
     fixed_ranges: bool = True,
 ):
-    """The blueprint of ``runs`` and its views as :class:`DesignedView` objects.
+    """Build the blueprint of ``runs`` and its views as :class:`DesignedView` objects.
 
     Parameters
     ----------
@@ -210,15 +213,16 @@ def build_blueprint(
     y_ranges = _y_ranges(runs, plans, extra_series) if fixed_ranges else {}
     designed: list[DesignedView] = []
     tabs = []
-    for run, plan in zip(runs, plans):
+    for run, plan in zip(runs, plans, strict=True):
         views, rows = _views_of_run(run, plan, y_ranges)
-        left = []
+        left: list[rrb.View] = []
         if run.theta is not None:
             position, target = rig_eye(run.run.geometry)
             gain = run.run.deflection_gain
             drawn = "true deflection" if gain == 1 else f"deflection α drawn ×{gain:g}, true α in the α view"
+            rig_name = f"rig ({drawn})"
             rig = rrb.Spatial3DView(
-                name=f"rig ({drawn})",
+                name=rig_name,
                 origin="/" + run.path("rig"),
                 contents="$origin/**",
                 eye_controls=rrb.EyeControls3D(
@@ -226,14 +230,11 @@ def build_blueprint(
                 ),
                 line_grid=rrb.LineGrid3D(visible=True, spacing=0.05),
             )
-            views.insert(0, DesignedView(run.name, rig.name, "3d", ("/" + run.path("rig") + "/**",), rig))
+            views.insert(0, DesignedView(run.name, rig_name, "3d", ("/" + run.path("rig") + "/**",), rig))
             left.append(rig)
-        about = rrb.TextDocumentView(
-            name="about this run (how to read, metrics, configuration)",
-            origin="/" + run.path("about"),
-            contents="$origin",
-        )
-        views.append(DesignedView(run.name, about.name, "text", ("/" + run.path("about"),), about))
+        about_name = "about this run (how to read, metrics, configuration)"
+        about = rrb.TextDocumentView(name=about_name, origin="/" + run.path("about"), contents="$origin")
+        views.append(DesignedView(run.name, about_name, "text", ("/" + run.path("about"),), about))
         left.append(about)
         right = [_row(rows[g], GROUPS[g]) for g in GROUPS if g in rows]
         shares = [1.3 if g == "tracking" else 1.0 for g in GROUPS if g in rows]

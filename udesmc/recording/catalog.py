@@ -361,7 +361,7 @@ def view_plan(
     voltage_limit: float | None = None,
     units: dict[str, str] | None = None,
 ) -> list[PlannedView]:
-    """The time-series and state views for a run holding the series ``keys``.
+    """Plan the time-series and state views for a run holding the series ``keys``.
 
     A catalog view is kept when its first series is present (the first is the one the
     view is about); a key outside the catalog gets a view of its own in the group
@@ -393,7 +393,7 @@ def view_plan(
             continue
         shown = tuple(k for k in spec.keys if k in have)
         alone = spec.name_alone is not None and all(k in hide for k in shown[1:])
-        name = spec.name_alone if alone else spec.name
+        name = spec.name_alone if alone and spec.name_alone is not None else spec.name  # alone implies not None
         if "{limit}" in name:
             name = name.format(limit=f"{voltage_limit:g}")
         drawn = sum(k not in hide for k in shown)

@@ -2,9 +2,9 @@
 
 One block of a run holds some fifteen scalar series on one time column; sending them as
 one Arrow record batch (one column per entity, tagged with Rerun's ``rerun:*`` field
-metadata; the fields are built once per entity) costs a third less than one ``send_columns`` call per entity, and Rerun splits
-it into the same per-entity chunks (``rerun.chunk.Chunk.from_record_batch``). The
-metadata keys and component names are those Rerun 0.41 itself writes for
+metadata; the fields are built once per entity) costs a third less than one ``send_columns``
+call per entity, and Rerun splits it into the same per-entity chunks
+(``rerun.chunk.Chunk.from_record_batch``). The metadata keys and component names are those Rerun 0.41 itself writes for
 :class:`rerun.Scalars`, :class:`rerun.Transform3D` (quaternion) and
 :class:`rerun.LineStrips3D` (read back from its own files).
 """
@@ -51,27 +51,27 @@ def _field(name: str, entity: str, kind: str, dtype: pa.DataType) -> pa.Field:
 
 @lru_cache(maxsize=1024)
 def time_field(timeline: str) -> pa.Field:
-    """The duration timeline column (nanoseconds)."""
+    """Return the field of the duration timeline column (nanoseconds)."""
     return pa.field(
         timeline, pa.duration("ns"), metadata={b"rerun:kind": b"index", b"rerun:index_name": timeline.encode()}
     )
 
 
 def time_array(seconds: np.ndarray) -> pa.Array:
-    """Times in s as a duration[ns] array (rounded to the nanosecond)."""
+    """Convert times in s to a duration[ns] array (rounded to the nanosecond)."""
     ns = pa.array(np.rint(np.asarray(seconds, dtype=float) * 1e9).astype(np.int64))
     return ns.view(pa.duration("ns"))  # zero-copy; pa.array(..., type=duration) converts element-wise
 
 
 @lru_cache(maxsize=1024)
 def scalar_field(entity: str) -> pa.Field:
-    """A column of one scalar per row at ``entity`` (a :class:`rerun.Scalars` series)."""
+    """Return the field of a column of one scalar per row at ``entity`` (a :class:`rerun.Scalars` series)."""
     return _field(entity, entity, "Scalars", pa.float64())
 
 
 @lru_cache(maxsize=1024)
 def quaternion_field(entity: str) -> pa.Field:
-    """A column of one rotation (x, y, z, w) per row at ``entity`` (:class:`rerun.Transform3D`)."""
+    """Return the field of a column of one rotation (x, y, z, w) per row at ``entity`` (:class:`rerun.Transform3D`)."""
     return _field(entity, entity, "quaternion", pa.list_(pa.float32(), 4))
 
 
@@ -82,7 +82,7 @@ def quaternion_array(q: np.ndarray) -> pa.Array:
 
 @lru_cache(maxsize=1024)
 def strips_field(entity: str) -> pa.Field:
-    """A column of line strips per row at ``entity`` (:class:`rerun.LineStrips3D`)."""
+    """Return the field of a column of line strips per row at ``entity`` (:class:`rerun.LineStrips3D`)."""
     point = pa.list_(pa.field("item", pa.float32(), nullable=False), 3)
     return _field(entity, entity, "strips", pa.list_(pa.list_(pa.field("item", point, nullable=False))))
 
@@ -101,5 +101,5 @@ def strips_array(strips: np.ndarray) -> pa.Array:
 
 
 def batch(fields: list[pa.Field], arrays: list[pa.Array]) -> pa.RecordBatch:
-    """The record batch of ``fields`` (the time field first) and their arrays."""
+    """Build the record batch of ``fields`` (the time field first) and their arrays."""
     return pa.RecordBatch.from_arrays(arrays, schema=pa.schema(fields))

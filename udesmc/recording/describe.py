@@ -7,7 +7,7 @@ each view, the metrics and the configuration of the run. Plain text, no Rerun.
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 from udesmc.recording.catalog import SERIES, STATE_LABELS, series_label
 
@@ -31,7 +31,7 @@ HOW_TO_READ = {
 }
 
 
-def _table(rows: list[tuple[str, ...]], header: tuple[str, ...]) -> str:
+def _table(rows: Sequence[tuple[str, ...]], header: tuple[str, ...]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
     return "\n".join(lines)

@@ -52,7 +52,7 @@ def read_recording_summary(path) -> dict[str, int]:
 
 
 def read_scalars(path, entity: str) -> tuple[np.ndarray, np.ndarray]:
-    """(times in s, values) of the scalar series at ``entity`` (escaped path, no leading ``/``).
+    """Read (times in s, values) of the scalar series at ``entity`` (escaped path, no leading ``/``).
 
     Rows of every chunk of the entity on ``sim_time``, sorted by time.
     """

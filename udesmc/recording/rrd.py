@@ -46,7 +46,7 @@ class _PipeSink:
     reading and drops them, so that the writer is never blocked by a full pipe.
     """
 
-    def __init__(self):
+    def __init__(self) -> None:
         self._read_fd, self._write_fd = os.pipe()
         self.path = f"/proc/self/fd/{self._write_fd}" if os.path.isdir("/proc/self/fd") else f"/dev/fd/{self._write_fd}"
         self._chunks: list[bytes] = []

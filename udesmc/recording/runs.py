@@ -84,7 +84,7 @@ class RunRecording:
 
 
 def kept_rows(offset: int, n: int, stride: int) -> slice:
-    """The samples j of a block starting at sample ``offset`` with (offset + j) % stride == 0 (the recorded ones)."""
+    """Return the recorded samples j of a block starting at sample ``offset``: (offset + j) % stride == 0."""
     return slice((-offset) % stride, n, stride)
 
 
@@ -103,6 +103,7 @@ class CheckedRun:
 
     @property
     def name(self) -> str:
+        """Return the run's name (:attr:`RunRecording.name`)."""
         return self.run.name
 
     def path(self, key: str) -> str:
@@ -141,11 +142,11 @@ def escape_path(field_name: str, path) -> str:
 
 
 def entity_prefix(name: str) -> str:
-    """The entity-path prefix of a run named ``name`` in a multi-run file.
+    r"""Return the entity-path prefix of a run named ``name`` in a multi-run file.
 
     The name is split at ``/`` and each part escaped with
     :func:`rerun.escape_entity_path_part`, e.g. ``"mujoco/proposed/tau=0.001"`` ->
-    ``"mujoco/proposed/tau\\=0.001"`` (``=`` and spaces are escaped, ``.`` is not).
+    ``"mujoco/proposed/tau\=0.001"`` (``=`` and spaces are escaped, ``.`` is not).
 
     Raises
     ------

@@ -60,7 +60,7 @@ class RunLogger:
 
     # ------------------------------------------------------------------ static
     def extra_series(self) -> dict[str, np.ndarray]:
-        """The limit lines the logger adds: key -> the two values at t = 0 and t_end."""
+        """Return the limit lines the logger adds: key -> the two values at t = 0 and t_end."""
         if self.limit is None:
             return {}
         return {LIMIT_KEYS[0]: np.full(2, self.limit), LIMIT_KEYS[1]: np.full(2, -self.limit)}
@@ -71,8 +71,9 @@ class RunLogger:
             k
             for k in self.keys
             if k in SERIES
-            and SERIES[k].hidden_if_equal_to in series
-            and np.array_equal(series[k], series[SERIES[k].hidden_if_equal_to])
+            and (twin := SERIES[k].hidden_if_equal_to) is not None
+            and twin in series
+            and np.array_equal(series[k], series[twin])
         }
         return self.hidden
 
@@ -141,7 +142,7 @@ class RunLogger:
             for key in self.keys:
                 values = series[key][rows]
                 if key in self.hidden:
-                    twin = SERIES[key].hidden_if_equal_to
+                    twin = _twin(key)
                     if np.array_equal(values, series[twin][rows]):
                         continue
                     self._unhide(key, twin)
@@ -170,7 +171,7 @@ class RunLogger:
     def watch_history(self) -> None:
         """Keep what is sent of the series a hidden one may turn out to differ from (live streams)."""
         for key in self.hidden:
-            self._history.setdefault(SERIES[key].hidden_if_equal_to, [])
+            self._history.setdefault(_twin(key), [])
 
     def _unhide(self, key: str, twin: str) -> None:
         import rerun as rr
@@ -214,7 +215,7 @@ class RunLogger:
         return [(k, self.run.path(k)) for k in keys]
 
     def text(self, metrics: Mapping | None = None) -> str:
-        """The run's description (:func:`describe_run`)."""
+        """Return the run's description (:func:`describe_run`)."""
         r = self.run.run
         h = float(np.median(np.diff(self.run.time))) if self.run.time.size > 1 else 1.0
         return describe_run(
@@ -232,14 +233,21 @@ class RunLogger:
         )
 
 
+def _twin(key: str) -> str:
+    """Return the series that the series ``key``, hidden, duplicates (its ``hidden_if_equal_to``)."""
+    twin = SERIES[key].hidden_if_equal_to
+    assert twin is not None, f"{key} has no twin, so it is never hidden"
+    return twin
+
+
 def new_stream(application_id: str, recording_id=None):
-    """A new :class:`rerun.RecordingStream` of its own (not the global or the thread's default one)."""
+    """Make a new :class:`rerun.RecordingStream` of its own (not the global or the thread's default one)."""
     import rerun as rr
 
     if not isinstance(application_id, str) or not application_id:
         raise ConfigError(f"application_id = {application_id!r} is not allowed; allowed: a non-empty string")
     rec = rr.RecordingStream(application_id, recording_id=recording_id, make_default=False, make_thread_default=False)
-    if not rec.is_enabled():
+    if not rr.is_enabled(rec):  # what rec.is_enabled() calls (rerun binds the function as a method)
         raise RuntimeError("Rerun is disabled in this process (RERUN=off?); no recording written")
     return rec
 
@@ -263,7 +271,7 @@ class LiveStream:
         self.rec, self.url = rec, url
         self.interval_s = float(interval_s)
         self.logger: RunLogger | None = None
-        self._blueprint_runs = None
+        self._blueprint_runs: list[CheckedRun] | None = None
         self._queue: list[tuple] = []
         self._last = _now()
 
@@ -338,6 +346,7 @@ class LiveStream:
         self._send(offset, time, series, theta, alpha)
 
     def _send(self, offset, time, series, theta, alpha) -> None:
+        assert self.logger is not None  # set up by the first send()
         self.logger.send(offset, time, series, theta, alpha)
         self._last = _now()
         if self.logger.unhidden:
@@ -346,6 +355,7 @@ class LiveStream:
 
     def _send_blueprint(self) -> None:
         lg = self.logger
+        assert lg is not None and self._blueprint_runs is not None  # set up by the first send()
         blueprint, _ = build_blueprint(
             self._blueprint_runs, {lg.run.name: lg.hidden}, {lg.run.name: lg.extra_series()}, fixed_ranges=False
         )

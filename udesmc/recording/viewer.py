@@ -31,8 +31,10 @@ class ViewerUnavailable(RuntimeError):
 
 
 def reachable(url: str, timeout: float) -> None:
-    """Return if something accepts TCP connections at ``url``'s host and port, else raise
-    :class:`ViewerUnavailable` (ConfigError for a URL that is not ``rerun+http://HOST:PORT/proxy``).
+    """Check that something accepts TCP connections at ``url``'s host and port.
+
+    Return if it does, else raise :class:`ViewerUnavailable` (ConfigError for a URL that is
+    not ``rerun+http://HOST:PORT/proxy``).
     """
     parsed = urllib.parse.urlparse(url)
     if parsed.scheme not in ("rerun", "rerun+http", "rerun+https") or not parsed.hostname:
