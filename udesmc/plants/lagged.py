@@ -95,7 +95,7 @@ class LaggedLinearPlant:
         self.timestep = float(errors.positive("timestep", timestep))
         self.state_names = tuple(f"x{i + 1}" for i in range(n))
         self._maps: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-        self._map = None
+        self._map: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # set by disturbance_offsets
         self._ring = int(self.delays.max()) + 1
         self._idx = np.arange(self.batch)
         self.reset()
@@ -114,10 +114,12 @@ class LaggedLinearPlant:
                     M, g_u, g_d = _augmented(self.A_true, self.b_true, self.disturbance_input, lag)
                     phi, gam_u = zoh(M, g_u, h)
                     per_lag[lag] = (phi, gam_u, zoh(M, g_d, h)[1])
-            self._maps[substeps] = tuple(np.stack([per_lag[float(lag)][j] for lag in self.lags]) for j in range(3))
+            phi_n, gam_u_n, gam_d_n = (np.stack([per_lag[float(lag)][j] for lag in self.lags]) for j in range(3))
+            self._maps[substeps] = (phi_n, gam_u_n, gam_d_n)
         return self._maps[substeps]
 
     def reset(self, x0=None) -> None:
+        """Set x of every plant to ``x0`` ((n,) or (N, n); default rest), the actuator and the delay line to 0."""
         n, N = self.n, self.batch
         x0_arr = initial_state(x0, n, N)
         self.X = np.zeros((N, n + 1))
@@ -126,6 +128,7 @@ class LaggedLinearPlant:
         self._k = 0
 
     def state(self, out: np.ndarray) -> np.ndarray:
+        """Write the plant state x (N, n), without the actuator output, into ``out`` and return it."""
         out[:] = self.X[:, : self.n]
         return out
 
@@ -135,6 +138,7 @@ class LaggedLinearPlant:
         return self.X[:, self.n]
 
     def disturbance_offsets(self, substeps: int) -> np.ndarray:
+        """Prepare the map of a control period of ``substeps`` steps; return [0.0]: d is held from its start."""
         self._map = self.period_map(substeps)
         return np.zeros(1)
 
@@ -144,12 +148,14 @@ class LaggedLinearPlant:
         self._pending[k % self._ring] = u
         ud = self._pending[(k - self.delays) % self._ring, self._idx]
         ud = np.where(k >= self.delays, ud, 0.0)
+        assert self._map is not None, "disturbance_offsets() prepares the map before the first advance()"
         phi, gam_u, gam_d = self._map
         self.X = np.einsum("nij,nj->ni", phi, self.X) + ud[:, None] * gam_u + disturbance[:, :1] * gam_d
         self._k = k + 1
 
     def warnings(self) -> int:
+        """Return 0: the exact map raises no numerical warnings."""
         return 0
 
     def close(self) -> None:
-        pass
+        """Do nothing: the plant holds no resources."""

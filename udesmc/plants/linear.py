@@ -102,7 +102,7 @@ class UncertainLinearPlant:
         return At, bt
 
     def lumped_uncertainty(self, x: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """True lumped uncertainty e = D x + E u + v (eq. 3).
+        """Return the true lumped uncertainty e = D x + E u + v (eq. 3).
 
         ``x`` has shape (N, ..., n) and ``u``, ``v`` shape (N, ...). Exact when
         the uncertainty is matched (``self.matched``); otherwise the
@@ -141,7 +141,7 @@ class UncertainLinearPlant:
                 quad = np.stack(
                     [
                         w * step * linalg.expm(At[i] * step * (1.0 - c)) @ self.disturbance_input
-                        for c, w in zip(_GL_NODES, _GL_WEIGHTS)
+                        for c, w in zip(_GL_NODES, _GL_WEIGHTS, strict=True)
                     ]
                 )
                 # compose the m substeps: substep j's inputs are propagated by phi^(m-1-j)
@@ -153,7 +153,7 @@ class UncertainLinearPlant:
                     psi_h[3 * j : 3 * j + 3] = quad
                 uniq[tag] = (phi_h, gam_h, psi_h)
             out.append(uniq[tag])
-        phi_h, gam_h, psi_h = (np.stack(z) for z in zip(*out))
+        phi_h, gam_h, psi_h = (np.stack(z) for z in zip(*out, strict=True))
         if shared:
             phi_h, gam_h, psi_h = phi_h[0], gam_h[0], psi_h[0]
         self._cache[key] = (phi_h, gam_h, psi_h, nodes)
@@ -186,24 +186,29 @@ class SampledLinearPlant:
             raise errors.ConfigError(f"batch = {batch!r} is not allowed; allowed: an integer >= 1")
         self.batch = int(batch)
         self.timestep = float(errors.positive("integration_step", timestep))
-        self._map = None
+        # (Phi_h or its transpose when shared, Gamma_h, Psi_h, shared): set by disturbance_offsets
+        self._map: tuple[np.ndarray, np.ndarray, np.ndarray, bool] | None = None
         self.x = np.zeros((self.batch, self.n))
 
     def reset(self, x0=None) -> None:
+        """Set the state of every copy to ``x0`` ((n,) or (N, n); default the origin)."""
         n, N = self.n, self.batch
         self.x = initial_state(x0, n, N)
 
     def state(self, out: np.ndarray) -> np.ndarray:
+        """Write the state x (N, n) into ``out`` and return it."""
         out[:] = self.x
         return out
 
     def disturbance_offsets(self, substeps: int) -> np.ndarray:
+        """Prepare the exact map of a control period of ``substeps`` steps; return its quadrature nodes (Q,), s."""
         phi, gam, psi, nodes = self.plant.sample_map(self.timestep, substeps, self.batch)
         self._map = (phi.T if phi.ndim == 2 else phi, gam, psi, phi.ndim == 2)
         return nodes
 
     def advance(self, u: np.ndarray, disturbance: np.ndarray) -> None:
         """One control period with ``u`` (N,) held; ``disturbance`` (N, Q) at the offsets."""
+        assert self._map is not None, "disturbance_offsets() prepares the map before the first advance()"
         phi, gam, psi, shared = self._map
         if shared:
             self.x = self.x @ phi + u[:, None] * gam + disturbance @ psi
@@ -211,7 +216,8 @@ class SampledLinearPlant:
             self.x = np.einsum("nij,nj->ni", phi, self.x) + u[:, None] * gam + np.einsum("nq,nqi->ni", disturbance, psi)
 
     def warnings(self) -> int:
+        """Return 0: the exact map raises no numerical warnings."""
         return 0
 
     def close(self) -> None:
-        pass
+        """Do nothing: the plant holds no resources."""

@@ -37,6 +37,7 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import os
+from typing import TYPE_CHECKING, NamedTuple
 
 import mujoco
 import numpy as np
@@ -209,12 +210,31 @@ def advance(st, voltage, disturbance):
             c_call(st.fptr, st.models[i], st.datas[i])
 
 
-#: kernel state of the rig stepped by address: mj_step's address, each plant's mjModel/mjData addresses and
-#: its qpos, qvel, ctrl, qfrc_applied (lists of arrays from Python, their addresses compiled), the theta/alpha
-#: offsets, the motor and theta dof, torque per volt
-AddressState = jit.state(
-    "AddressState", "fptr models datas qpos qvel ctrl qfrc iq iv act dof tpv", read=read, advance=advance
-)
+if TYPE_CHECKING:
+
+    class AddressState(NamedTuple):
+        """The class ``jit.state`` makes below, spelled out for the type checker (same fields, same order)."""
+
+        fptr: int
+        models: np.ndarray
+        datas: np.ndarray
+        qpos: list[np.ndarray] | np.ndarray  # a list of arrays from Python, their addresses (N,) compiled
+        qvel: list[np.ndarray] | np.ndarray
+        ctrl: list[np.ndarray] | np.ndarray
+        qfrc: list[np.ndarray] | np.ndarray
+        iq: int
+        iv: int
+        act: int
+        dof: int
+        tpv: np.ndarray
+
+else:
+    #: kernel state of the rig stepped by address: mj_step's address, each plant's mjModel/mjData addresses and
+    #: its qpos, qvel, ctrl, qfrc_applied (lists of arrays from Python, their addresses compiled), the theta/alpha
+    #: offsets, the motor and theta dof, torque per volt
+    AddressState = jit.state(
+        "AddressState", "fptr models datas qpos qvel ctrl qfrc iq iv act dof tpv", read=read, advance=advance
+    )
 
 
 def python_state(models, datas, iq: int, iv: int, act: int, dof: int, torque_per_volt) -> AddressState | None:
@@ -224,6 +244,7 @@ def python_state(models, datas, iq: int, iv: int, act: int, dof: int, torque_per
     """
     if not supported():
         return None
+    assert _MJ_STEP is not None  # supported() holds only with mj_step found
     return AddressState(
         _MJ_STEP,
         np.array([m._address for m in models], dtype=np.int64),

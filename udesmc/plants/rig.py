@@ -49,9 +49,10 @@ def loop_compiles() -> bool:
 
 
 class _Rig:
-    """What both rig plants share: the state (theta, alpha, theta_dot, alpha_dot), volts in, the
-    amplifier limit, and the disturbance sampled at the start of every physics step (MuJoCo applies it
-    there; the analytic rig holds it over the step).
+    """What both rig plants share: the state, volts in, the amplifier limit, the disturbance's times.
+
+    The state is (theta, alpha, theta_dot, alpha_dot); the disturbance is sampled at the start of every
+    physics step (MuJoCo applies it there; the analytic rig holds it over the step).
     """
 
     n = 4
@@ -65,7 +66,7 @@ class _Rig:
         return self.voltage_limit
 
     def disturbance_offsets(self, substeps: int) -> np.ndarray:
-        """The times within a control period (s) at which d is sampled: the start of each physics step."""
+        """Return the times within a control period (s) at which d is sampled: the start of each physics step."""
         return self.timestep * np.arange(substeps)
 
 
@@ -112,6 +113,7 @@ class MujocoRig(_Rig):
         if stepping == "auto":
             stepping = "batch" if self.batch >= BATCH_MIN else "loop"
         self.stepping = stepping
+        self.engine: mujoco_stepping.LoopEngine | mujoco_stepping.BatchEngine | mujoco_stepping.RolloutEngine
         if stepping == "loop":
             self.engine = mujoco_stepping.LoopEngine(self.models, layout)
         else:
@@ -142,6 +144,7 @@ class MujocoRig(_Rig):
         self.engine.reset(x, range(self.batch) if ids is None else ids)
 
     def state(self, out: np.ndarray) -> np.ndarray:
+        """Write the true state (N, 4) of every plant into ``out`` and return it."""
         return self.engine.state(out)
 
     def kernel(self):
@@ -152,6 +155,7 @@ class MujocoRig(_Rig):
         return self.engine.kernel()
 
     def step(self, voltage: np.ndarray, disturbance: np.ndarray) -> None:
+        """Advance one physics step with ``voltage`` (N,) and the disturbance ``disturbance`` (N,)."""
         self.advance(voltage, np.asarray(disturbance)[:, None])
 
     def advance(self, voltage: np.ndarray, disturbance: np.ndarray) -> None:
@@ -166,8 +170,9 @@ class MujocoRig(_Rig):
         self.engine.set_model(i, self.models[i])
 
     def warnings(self) -> int:
-        """Total MuJoCo warnings raised so far (all plants; with rollout, those
-        raised in the rollout threads' data).
+        """Return the total of MuJoCo warnings raised so far (all plants).
+
+        With rollout stepping, those raised in the rollout threads' data.
         """
         return (
             int(self.engine.warnings_each().sum())
@@ -182,7 +187,7 @@ class MujocoRig(_Rig):
     def warning_text(self) -> str:
         """MuJoCo's own text of each kind of warning raised so far, with its count ("" if none)."""
         kinds: dict[int, list[int]] = {}
-        if self.stepping == "batch":
+        if isinstance(self.engine, mujoco_stepping.BatchEngine):  # the engine of stepping == "batch"
             for i, n, info in self.engine.warning_kinds():
                 kinds[i] = [n, info]
         for d in self.engine.warning_sources():
@@ -194,7 +199,9 @@ class MujocoRig(_Rig):
             mujoco.mju_warningText(i, info).replace(" The simulation is unstable.", "").rstrip(".")
             for i, (_, info) in sorted(kinds.items())
         )
-        return "; ".join(f"MuJoCo: {t} ({n} warnings)" for t, (n, _) in zip(texts, (kinds[i] for i in sorted(kinds))))
+        return "; ".join(
+            f"MuJoCo: {t} ({n} warnings)" for t, (n, _) in zip(texts, (kinds[i] for i in sorted(kinds)), strict=True)
+        )
 
     def close(self) -> None:
         """Stop the engine's threads (if any)."""
@@ -246,10 +253,12 @@ class AnalyticRig(_Rig):
             self.x[ids] = x[ids]
 
     def state(self, out: np.ndarray) -> np.ndarray:
+        """Write the state (N, 4) of every plant into ``out`` and return it."""
         out[:] = self.x
         return out
 
     def step(self, voltage: np.ndarray, disturbance: np.ndarray) -> None:
+        """Advance one exact step of ``timestep``: ``voltage`` (N,), clamped to the limit, plus ``disturbance`` (N,)."""
         v = voltage if self.voltage_limit is None else np.clip(voltage, -self.voltage_limit, self.voltage_limit)
         v = v + disturbance
         if self._shared:
@@ -271,4 +280,4 @@ class AnalyticRig(_Rig):
         return np.zeros(self.batch, dtype=np.int64)
 
     def close(self) -> None:
-        pass
+        """Do nothing: the analytic rig holds no resources."""
