@@ -33,7 +33,7 @@ _PASS_THROUGH = (errors.ConfigError, errors.SimulationDiverged, errors.Controlle
 
 
 def build_controller(spec: str, context: ControllerContext, base_dir=None):
-    """The controller ``spec`` built as ``Cls(context)``: a built-in as is, a user's class guarded."""
+    """Build the controller ``spec`` as ``Cls(context)``: a built-in as is, a user's class guarded."""
     cls = controller_class(spec, base_dir)
     if is_builtin(spec):
         return cls(context)
@@ -73,9 +73,11 @@ class GuardedController:
 
     @property
     def signals(self) -> Mapping[str, np.ndarray]:
+        """Return the user's controller's signals (name -> (N,) arrays of the last step)."""
         return self.inner.signals
 
     def reset(self) -> None:
+        """Reset the user's controller; an exception from its code is a ControllerCodeError."""
         try:
             self.inner.reset()
         except _PASS_THROUGH:
@@ -85,6 +87,7 @@ class GuardedController:
         self._checked_signals = False
 
     def step(self, t: float, y: np.ndarray) -> np.ndarray:
+        """Step the user's controller at time ``t`` with output ``y`` and return its checked command (N,)."""
         try:
             u = self.inner.step(t, y)
         except _PASS_THROUGH:

@@ -56,7 +56,8 @@ class ImplicitSMC(ModelFollowingSMC):
     """
 
     law = "sign"  # the engine computes sigma and u_eq of the sign law; its switching term is replaced
-    signals = None  # a plain attribute here (the base class reads the engine's)
+    #: a plain attribute here, set per instance by __init__ and step (the base class's property reads the engine's)
+    signals: dict[str, np.ndarray] = {}
 
     def __init__(self, ctx: ControllerContext):
         super().__init__(ctx)
@@ -67,6 +68,7 @@ class ImplicitSMC(ModelFollowingSMC):
         self.signals = {}
 
     def step(self, t: float, y: np.ndarray) -> np.ndarray:
+        """Return the voltage u_eq + u_n (N,) at ``t``, u_n by the implicit sign law, from the measured state ``y``."""
         self.engine.step(t, y)
         sig = self.engine.signals
         u_eq = sig["u_eq"]

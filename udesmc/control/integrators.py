@@ -16,6 +16,8 @@ sample time h with :func:`scipy.signal.cont2discrete`:
 
 from __future__ import annotations
 
+from typing import Literal, cast
+
 import numpy as np
 
 from udesmc import errors
@@ -23,6 +25,7 @@ from udesmc import errors
 __all__ = ["RULES", "IntegratorChain"]
 
 RULES = ("foh", "zoh", "bilinear", "euler", "backward_diff")
+_ScipyMethod = Literal["foh", "zoh", "bilinear", "euler", "backward_diff"]  # the names of RULES in scipy.signal
 
 
 class IntegratorChain:
@@ -53,7 +56,8 @@ class IntegratorChain:
         from scipy import signal  # here: the configuration layer reads this package's option names, and
         # a command that stops at a bad setting should not pay scipy.signal's 0.5 s import
 
-        method = {"euler": "euler", "backward_diff": "backward_diff"}.get(rule, rule)
+        # scipy's name of the rule: the same names (errors.choice above allowed only RULES)
+        method = cast(_ScipyMethod, {"euler": "euler", "backward_diff": "backward_diff"}.get(rule, rule))
         ad, bd, cd, dd, _ = signal.cont2discrete((ac, bc, np.eye(order), np.zeros((order, 1))), self.h, method=method)
         self.ad, self.bd = np.asarray(ad), np.asarray(bd)[:, 0]
         self.cd, self.dd = np.asarray(cd), np.asarray(dd)[:, 0]
@@ -116,8 +120,9 @@ class IntegratorChain:
             self.state = new
 
     def output_gains(self, coef: np.ndarray):
-        """Fold output weights into the state: for c (N, order) weights on y,
-        returns (g_sigma (N,), g_state (N, order)) with
+        """Fold output weights into the state.
+
+        For c (N, order) weights on y, returns (g_sigma (N,), g_state (N, order)) with
         c . output(sigma) = g_sigma sigma + g_state . state.
         """
         return coef @ self.dd, coef @ self.cd

@@ -117,7 +117,8 @@ class LQR:
                 raise errors.ConfigError(
                     "controller.options: K together with Q or R is not allowed; allowed: either K, or Q and/or R"
                 )
-            self.K = errors.finite("controller.options.K", errors.shape("controller.options.K", opts["K"], (n,)))
+            self.K = errors.shape("controller.options.K", opts["K"], (n,))
+            errors.finite("controller.options.K", self.K)  # returns the same (n,) array
             self.P = None
         else:
             Q, R = _weights(opts, n)
@@ -126,12 +127,13 @@ class LQR:
         self.batch = int(ctx.batch)
         self.reference = ctx.reference
         self._K1 = float(self.K[0])
-        self.signals = {}
+        self.signals: dict[str, np.ndarray] = {}
 
     def reset(self) -> None:
         """Stateless: nothing to forget."""
 
     def step(self, t: float, y: np.ndarray) -> np.ndarray:
+        """Return the voltage u = -K (y - [r(t), 0, 0, 0]) (N,) from the measured state ``y`` (N, 4)."""
         r = self.reference(t)
         u = -(y @ self.K)
         u += self._K1 * r  # -K (x - [r, 0, 0, 0])

@@ -247,7 +247,8 @@ class ModelFollowingSMC:
         self.sample_time = self.engine.sample_time
         self.batch = ctx.batch
         if type(self).step is ModelFollowingSMC.step:  # a subclass with its own step keeps it
-            self.step = self.engine.step  # the hot path, without an extra call layer
+            # the hot path, without an extra call layer: the instance's step is the engine's (called as step(t, y))
+            self.step = self.engine.step  # type: ignore[method-assign, assignment]
             self.kernel, self.kernel_inputs = self.engine.kernel, self.engine.kernel_inputs
             self.kernel_signals = self.engine.kernel_signals
 

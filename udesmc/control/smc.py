@@ -30,8 +30,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -123,12 +124,12 @@ class ControllerConfig:
 
     law: str = SMC_DEFAULTS["law"]
     surface: str | tuple[str, ...] | None = SMC_DEFAULTS["surface"]
-    k: float = SMC_DEFAULTS["k"]
-    eps: float = SMC_DEFAULTS["eps"]
-    tau: float = SMC_DEFAULTS["tau"]
+    k: float | np.ndarray = SMC_DEFAULTS["k"]
+    eps: float | np.ndarray = SMC_DEFAULTS["eps"]
+    tau: float | np.ndarray = SMC_DEFAULTS["tau"]
     ude_order: int | tuple[int, ...] = SMC_DEFAULTS["ude_order"]
-    rho: float | BoundFunction = SMC_DEFAULTS["rho"]
-    alpha: float = SMC_DEFAULTS["alpha"]
+    rho: float | np.ndarray | BoundFunction = SMC_DEFAULTS["rho"]
+    alpha: float | np.ndarray = SMC_DEFAULTS["alpha"]
     gate_variable: str | tuple[str, ...] = SMC_DEFAULTS["gate_variable"]
     integrator_policy: str | tuple[str, ...] = SMC_DEFAULTS["integrator_policy"]
     integrator_rule: str = SMC_DEFAULTS["integrator_rule"]
@@ -172,7 +173,8 @@ class ControllerConfig:
     def filter_order(self) -> int | tuple[int, ...]:
         """Order of the UDE filter (0 for the laws without one; per element if a sequence)."""
         order = {"ude1": 1, "ude2": 2, "proposed": self.ude_order}.get(self.law, 0)
-        return order if np.ndim(order) == 0 else tuple(order)
+        # np.ndim(order) > 0: a sequence of orders, one per element
+        return order if np.ndim(order) == 0 else tuple(cast(Sequence[int], order))
 
     def replace(self, **changes) -> ControllerConfig:
         """Return a copy with ``changes`` (``dataclasses.replace``)."""
@@ -262,6 +264,7 @@ class SlidingModeController:
         order = int(orders.max())
         self.chain = IntegratorChain(order, c.sample_time, c.integrator_rule, self.batch) if order else None
         tau, k = self.tau, self.k
+        self.coef: np.ndarray | None
         if order:
             # u_n = -(sb)^-1 (c0 sigma* + c1 I1 + c2 I2); order 1 is the order-2 chain with c2 = 0
             first = orders == 1
@@ -273,6 +276,7 @@ class SlidingModeController:
                 ],
                 axis=1,
             )[:, : order + 1]
+            assert self.chain is not None  # built above for order > 0
             g_sig, g_state = self.chain.output_gains(self.coef[:, 1:])
             #: u_ude = -(ude_gain_sigma sigma* + ude_gain_state . xi), eq. (25)/(30) folded
             self.ude_gain_sigma = (self.coef[:, 0] + g_sig) / self.sb
@@ -290,6 +294,8 @@ class SlidingModeController:
         self._alpha_uniform = float(self.alpha[0]) if np.all(self.alpha == self.alpha[0]) else None
         self._decay = np.zeros(self.batch)
         self._u, self._sig = self.kernel_state.u, self.kernel_state.sig
+        self._signals: dict[str, np.ndarray]
+        self._last: np.ndarray | None  # the signals (rows, N) of the last step from Python, at step _last_at
         self._signals_at, self._signals, self._last, self._last_at = -1, {}, None, -1
         self.reset()
 
@@ -350,7 +356,8 @@ class SlidingModeController:
         """The signals of the last step by name (``SIGNALS``; fresh arrays after each step)."""
         steps = int(self.kernel_state.i[smc_kernel.STEPS])
         if self._signals_at != steps:
-            sig = self._last if self._last_at == steps else self._sig.copy()  # a compiled run fills _sig
+            # the last step's from Python, or the kernel state's (a compiled run fills _sig)
+            sig = self._last if self._last is not None and self._last_at == steps else self._sig.copy()
             self._signals = dict(zip(smc_kernel.SIGNAL_ROWS[:-1], sig[:-1], strict=True))
             self._signals["branch"] = sig[-1] != 0.0  # BRANCH_OUTSIDE = 1 where outside
             self._signals_at = steps
@@ -359,6 +366,7 @@ class SlidingModeController:
     def rho(self, x: np.ndarray, t: float) -> np.ndarray:
         """Switching gain rho(x, t), shape (N,)."""
         if self._rho_fn is None:
+            assert self._rho is not None  # a constant rho: its (N,) values
             return self._rho
         if not np.all(np.isfinite(x)):
             bad = int(np.argmax(~np.isfinite(x).all(axis=1)))

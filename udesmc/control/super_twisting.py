@@ -91,7 +91,8 @@ class SuperTwisting(ModelFollowingSMC):
     """
 
     law = "sign"  # the engine computes sigma and u_eq of the sign law; its switching term is replaced
-    signals = None  # a plain attribute here (the base class reads the engine's)
+    #: a plain attribute here, set per instance by __init__ and step (the base class's property reads the engine's)
+    signals: dict[str, np.ndarray] = {}
 
     def __init__(self, ctx: ControllerContext):
         super().__init__(ctx)
@@ -116,10 +117,12 @@ class SuperTwisting(ModelFollowingSMC):
         self.reset()
 
     def reset(self) -> None:
+        """Forget every state of the law and of its reference model, and the integral term z."""
         super().reset()
         self.z = np.zeros(self.batch)
 
     def step(self, t: float, y: np.ndarray) -> np.ndarray:
+        """Return the voltage u_eq + u_n (N,) at ``t``, u_n by super-twisting, from the measured state ``y``."""
         self.engine.step(t, y)
         sig = self.engine.signals
         q = sig["sigma"] / self._sb
