@@ -24,6 +24,8 @@ warning (MuJoCo's). :meth:`LoopCore.check` raises
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from udesmc import errors
@@ -96,7 +98,10 @@ class LoopCore:
         self._no_disturbance = np.zeros((B, N, Q))
         self.dk: np.ndarray | None = None
         self.dq = self._no_disturbance
-        self.python = self.compiled = None
+        self.python: tuple[Any, Any, Any, Any] | None = (
+            None  # the role states for Python: plant, sensors, model, controller
+        )
+        self.compiled: kernel.CompiledBody | None = None
         self.signal_names: list[tuple[str, bool]] | None = None
         self.sb = np.zeros((B, 0, N))
 
@@ -182,6 +187,7 @@ class LoopCore:
             else:
                 dq = dist.each((per[:, :, None] + offsets[None, None, :]).reshape(N, B * Q)).reshape(N, B, Q)
                 self.dq = np.ascontiguousarray(dq.transpose(1, 0, 2))
+        assert self.python is not None, "start() takes the role states before the first block"
         sens, model, ctrl = self.python[1:]
         if isinstance(sens, (kernel.SensorMethods, NoSensors)):
             self.noise = np.zeros((B, 0, N, 2))
@@ -201,6 +207,7 @@ class LoopCore:
 
     def run(self, s0: int, s1: int, kb: int, samples: int) -> None:
         """Run half-samples s0 .. s1 - 1 of the block prepared for its first sample ``kb`` (:func:`run_block`)."""
+        assert self.python is not None, "start() takes the role states before the first block"
         ctrl = self.python[3]
         if isinstance(ctrl, kernel.ControllerMethods) and ctrl.names[0] is None and s0 < s1:
             # a controller through its methods: its signals are known after its first step
@@ -215,7 +222,8 @@ class LoopCore:
 
     def _run(self, s0, s1, kb, samples) -> None:
         body = self.compiled
-        states = body.states if body is not None else self.python
+        states: tuple[Any, Any, Any, Any] | None = body.states if body is not None else self.python
+        assert states is not None, "start() takes the role states before the first block"
         args = (s0, s1, kb, samples, self.h, *states, self.xb, self.yb, self.ub, self.zb, self.rb, self.sb)
         inputs = (self.pending, self.dq, self.noise, self.mref, self.decay, self.cref)
         if body is not None:

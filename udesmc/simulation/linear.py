@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import cast
+
 from udesmc import errors
 from udesmc.plants.linear import SampledLinearPlant, UncertainLinearPlant
 from udesmc.simulation.loop import closed_loop
@@ -48,8 +50,9 @@ def simulate_linear(
     Trajectory
         ``extra["e_true"]`` holds e (N, K) when recorded.
     """
-    h = errors.positive("sample_time", controller.sample_time)
-    delta = h if integration_step is None else errors.positive("integration_step", integration_step)
+    # scalars (a controller's sample_time is a float): errors.positive returns them as floats
+    h = cast(float, errors.positive("sample_time", controller.sample_time))
+    delta = h if integration_step is None else cast(float, errors.positive("integration_step", integration_step))
     errors.integer_multiple("sample_time", h, delta, "integration_step")
     stepper = SampledLinearPlant(plant, controller.batch, delta)
     want_e = record is None or "e_true" in record

@@ -118,7 +118,7 @@ def simulate_rig(
 
 
 def _applied(u: np.ndarray, c0: int, c1: int, delay: int) -> np.ndarray:
-    """The command applied at samples c0 .. c1 - 1: u of ``delay`` samples earlier, 0 before the first."""
+    """Return the command applied at samples c0 .. c1 - 1: u of ``delay`` samples earlier, 0 before the first."""
     if not delay:
         return u[:, c0:c1]
     out = np.zeros((u.shape[0], c1 - c0))
@@ -151,7 +151,7 @@ def _derive(traj: Trajectory, applied: np.ndarray, plant, nominal: RigParameters
 
 
 def lumped_uncertainty(xta, u_cmd, v_applied, d, nominal: RigParameters, true: Sequence[RigParameters]) -> np.ndarray:
-    """True lumped uncertainty e of eq. (3) in the controller's phase-variable model.
+    """Return the true lumped uncertainty e of eq. (3) in the controller's phase-variable model.
 
     e = [z'_true - A_z z - B_z u]_4 / B_z,4, with z'_true = T (A_t x + B_t (V + d))
     from each plant's true linear model (eq. 41) and the nominal T, A_z, B_z.

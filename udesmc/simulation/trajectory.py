@@ -40,10 +40,11 @@ class Trajectory:
 
     @property
     def batch(self) -> int:
+        """Return the number of runs N."""
         return self.x.shape[0]
 
     def signal(self, name: str) -> np.ndarray:
-        """The controller signal ``name`` (N, K); a clear error when the controller has none."""
+        """Return the controller signal ``name`` (N, K); a clear error when the controller has none."""
         try:
             return self.signals[name]
         except KeyError:
@@ -58,7 +59,7 @@ class Trajectory:
         return slice(i0, i1)
 
     def select(self, index) -> Trajectory:
-        """The runs ``index`` (an int or a sequence) as a new Trajectory."""
+        """Return the runs ``index`` (an int or a sequence) as a new Trajectory."""
         idx = [index] if np.ndim(index) == 0 else list(index)
         return Trajectory(
             self.t,
@@ -71,8 +72,10 @@ class Trajectory:
 
 
 def first_bad_sample(block: np.ndarray, limit: float):
-    """(run, sample) of the first sample of ``block`` (N, K) or (N, K, n) that is not finite
-    or has a component with |value| >= limit; None if there is none.
+    """Return (run, sample) of the first bad sample of ``block`` (N, K) or (N, K, n), or None.
+
+    A sample is bad when it is not finite or has a component with |value| >= limit; None if
+    there is none.
     """
     a = np.abs(np.nan_to_num(block, nan=np.inf))
     if a.ndim == 3:
