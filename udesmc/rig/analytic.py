@@ -222,6 +222,7 @@ def state_space(params: RigParameters | None = None, coordinates: str = "theta_a
             "udesmc.rig.analytic.state_space needs python-control; install it with: pip install 'udesmc[control]'",
             name="control",
         ) from None
+    outputs: tuple[str, ...]
     if coordinates == "phase":
         A, B = phase_variable_model(params)
         states = outputs = PHASE_STATE

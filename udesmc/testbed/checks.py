@@ -126,7 +126,7 @@ def ude_gains(tau: float, k: float) -> None:
     """
     tau, k = float(tau), float(k)
     try:
-        gains = (1.0 / tau, k / tau, (2.0 * tau * k + 1.0) / tau**2, k / tau**2)
+        gains: tuple[float, ...] = (1.0 / tau, k / tau, (2.0 * tau * k + 1.0) / tau**2, k / tau**2)
     except (ZeroDivisionError, OverflowError):
         gains = (math.inf,)
     if not all(math.isfinite(g) for g in gains):

@@ -35,6 +35,7 @@ __all__ = ["default_out_dir", "run", "run_recording", "viewer_url"]
 
 
 def default_out_dir() -> Path:
+    """Return a new folder ``runs/YYYYmmdd-HHMMSS`` (``-2``, ``-3``, ... appended while one exists)."""
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     base = Path("runs") / stamp
     path, n = base, 1
@@ -45,8 +46,9 @@ def default_out_dir() -> Path:
 
 
 class _Progress:
-    """A one-line progress bar on stderr, shown only on a terminal and for runs
-    expected to take more than a few seconds.
+    """A one-line progress bar on stderr.
+
+    It is shown only on a terminal and for runs expected to take more than a few seconds.
     """
 
     def __init__(self, enabled: bool):
@@ -69,8 +71,10 @@ class _Progress:
 
 
 def viewer_url(address: str | None) -> str | None:
-    """The gRPC URL of ``--connect ADDR``: a URL as is, a port or HOST:PORT expanded to
-    ``rerun+http://HOST:PORT/proxy`` (host 127.0.0.1); None or "" -> the local viewer's.
+    """Return the gRPC URL of ``--connect ADDR``.
+
+    A URL as is, a port or HOST:PORT expanded to ``rerun+http://HOST:PORT/proxy`` (host
+    127.0.0.1); None or "" -> None (the local viewer's).
     """
     if not address:
         return None
@@ -88,9 +92,10 @@ def viewer_url(address: str | None) -> str | None:
 
 
 def run_recording(config: cfgmod.TestbedConfig, traj, offset: int = 0, metrics=None):
-    """The :class:`~udesmc.recording.RunRecording` of run 0 of ``traj`` (a whole run, or the
-    block starting at sample ``offset`` of a live stream) with the rates, gain, limit and
-    configuration of ``config``.
+    """Return the :class:`~udesmc.recording.RunRecording` of run 0 of ``traj``.
+
+    ``traj`` is a whole run, or the block starting at sample ``offset`` of a live stream; the
+    recording has the rates, gain, limit and configuration of ``config``.
     """
     from udesmc import recording
     from udesmc.testbed.scenario import recording_series

@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -20,7 +21,7 @@ from udesmc import errors, metrics, plants
 from udesmc.control import model_following
 from udesmc.control.guard import build_controller
 from udesmc.control.model_following import TAU_LAYER, Design
-from udesmc.control.protocol import ControllerContext
+from udesmc.control.protocol import Controller, ControllerContext
 from udesmc.estimation.setup import estimator_settings, wrap
 from udesmc.rig import analytic
 from udesmc.rig.options import ModelOptions
@@ -31,6 +32,9 @@ from udesmc.simulation.rig import simulate_rig
 from udesmc.simulation.trajectory import Trajectory
 from udesmc.testbed.config import TestbedConfig, section_keys
 from udesmc.testbed.results import ChatterMetrics, ResponseMetrics, RunMetrics, ScenarioResult, TrackingRMS
+
+if TYPE_CHECKING:  # the engines import MuJoCo and scipy: built on first use (udesmc.plants.build_engine)
+    from udesmc.plants.rig import AnalyticRig, MujocoRig
 
 __all__ = [
     "CHATTER_WINDOW_START",
@@ -133,8 +137,8 @@ def _check_batchable(configs: list[TestbedConfig]) -> None:
 class Assembly:
     """The parts of a batch of runs, ready for :func:`udesmc.simulation.rig.simulate_rig`."""
 
-    plant: object
-    controller: object
+    plant: MujocoRig | AnalyticRig  # a testbed engine (udesmc.plants.ENGINES)
+    controller: Controller
     sensors: Sensors
     disturbance: DisturbanceBank
     reference_model: ReferenceModel
@@ -150,7 +154,7 @@ def _reference(config: TestbedConfig, batch: int):
         buf[:] = r(t)
         return buf
 
-    reference.at = r.at  # the same values at many times (the compiled loop's block inputs)
+    reference.at = r.at  # type: ignore[attr-defined]  # a function's attribute: the same values at many times (the compiled loop's block inputs)
     return r, reference
 
 
