@@ -146,7 +146,11 @@ def noise_seed(np_random) -> int:
 def initial_state(options: Mapping) -> np.ndarray | None:
     """Return the reset option ``x0`` checked ((4,), finite), or None."""
     x0 = options.get("x0")
-    return None if x0 is None else errors.finite("x0", errors.shape("x0", x0, (4,)))
+    if x0 is None:
+        return None
+    x0_arr = errors.shape("x0", x0, (4,))
+    errors.finite("x0", x0_arr)  # returns the same (4,) array
+    return x0_arr
 
 
 def reward(y, r, u, u_prev, du_weight: float):

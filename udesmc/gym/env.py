@@ -208,6 +208,7 @@ class RotaryFlexibleJointEnv(gymnasium.Env):
                 sample_time=self.sample_time,
             )
         parts, core = self._parts, self._core
+        assert parts is not None and core is not None  # built above for this episode
         # the sensor noise of each episode comes from the env's seeded generator
         parts.sensors.rng = np.random.default_rng(common.noise_seed(self.np_random))
         x0 = common.initial_state(options)
@@ -257,11 +258,14 @@ class RotaryFlexibleJointEnv(gymnasium.Env):
     def _observe(self, j: int) -> np.ndarray:
         """Return the observation of row j: the measurement (and r)."""
         core = self._core
+        assert core is not None  # observed only after reset()
         y = core.yb[j, 0]
         return np.append(y, core.rb[j, 0]) if self.observe_reference else y.copy()
 
     def _info(self, j: int, diverged: bool) -> dict:
-        core, x = self._core, self._core.xb[j, 0]
+        core, episode = self._core, self._episode
+        assert core is not None and episode is not None  # only after reset()
+        x = core.xb[j, 0]
         return {
             "t": self._k * self.sample_time,
             "state": x.copy(),
@@ -270,7 +274,7 @@ class RotaryFlexibleJointEnv(gymnasium.Env):
             "z_m": core.zb[j, 0].copy(),
             "voltage": self._voltage,
             "disturbance": self._d,
-            "uncertainty": dict(self._episode.plant.uncertainty),
+            "uncertainty": dict(episode.plant.uncertainty),
             "diverged": diverged,
         }
 

@@ -155,15 +155,17 @@ class RotaryFlexibleJointVectorEnv(gymnasium.vector.VectorEnv):
         """Return each env's :class:`TestbedConfig` of its current episode."""
         return list(self._episodes)
 
-    @property
-    def np_random(self) -> tuple[np.random.Generator, ...]:
+    # one generator per env, as gymnasium's own SyncVectorEnv.np_random (VectorEnv's is one, settable)
+    @property  # type: ignore[misc]
+    def np_random(self) -> tuple[np.random.Generator, ...]:  # type: ignore[override]
         """Return each env's generator (as ``SyncVectorEnv.np_random``)."""
         return tuple(self._generator(i) for i in range(self.num_envs))
 
     def _generator(self, i: int) -> np.random.Generator:
-        if self._generators[i] is None:
-            self._generators[i] = seeding.np_random()[0]
-        return self._generators[i]
+        generator = self._generators[i]
+        if generator is None:
+            generator = self._generators[i] = seeding.np_random()[0]
+        return generator
 
     def _new_episode(self, i: int, options: Mapping) -> None:
         """Draw env i's episode (the single env's draws, in its order) and give it to the batch's parts."""
@@ -174,7 +176,9 @@ class RotaryFlexibleJointVectorEnv(gymnasium.vector.VectorEnv):
             self._parts.plant.set_parameters(i, params)
         ref = episode.reference
         self._references.references[i] = Reference(ref.kind, ref.amplitude, ref.frequency_rad_s)
-        self._parts.sensors.rngs[i] = np.random.default_rng(common.noise_seed(rng))
+        rngs = self._parts.sensors.rngs
+        assert rngs is not None  # one generator per env, given in __init__
+        rngs[i] = np.random.default_rng(common.noise_seed(rng))
         self._episodes[i] = episode
         for name, value in episode.plant.uncertainty.items():
             self._factors.setdefault(name, np.ones(self.num_envs))[i] = float(value)
@@ -182,11 +186,14 @@ class RotaryFlexibleJointVectorEnv(gymnasium.vector.VectorEnv):
     def reset(self, *, seed: int | Sequence[int | None] | None = None, options: Mapping | None = None):
         """Start every env's episode (seeded ``seed + i``, or one seed each) and observe sample 0."""
         N = self.num_envs
+        seeds: list[int | None]
         if seed is None:
             seeds = [None] * N
         elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
             seeds = [int(seed) + i for i in range(N)]
         else:
+            if isinstance(seed, bool):  # not an int here, nor a sequence (list(True) raised a TypeError)
+                raise errors.ConfigError(f"seed = {seed!r} is not allowed; allowed: None, an int or {N} seeds")
             seeds = list(seed)
             if len(seeds) != N:
                 raise errors.ConfigError(f"seed = {seed!r} is not allowed; allowed: None, an int or {N} seeds")
