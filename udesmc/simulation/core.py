@@ -98,9 +98,8 @@ class LoopCore:
         self._no_disturbance = np.zeros((B, N, Q))
         self.dk: np.ndarray | None = None
         self.dq = self._no_disturbance
-        self.python: tuple[Any, Any, Any, Any] | None = (
-            None  # the role states for Python: plant, sensors, model, controller
-        )
+        # the role states for Python (plant, sensors, reference model, controller), taken by start()
+        self.python: tuple[Any, Any, Any, Any] | None = None
         self.compiled: kernel.CompiledBody | None = None
         self.signal_names: list[tuple[str, bool]] | None = None
         self.sb = np.zeros((B, 0, N))

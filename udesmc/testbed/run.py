@@ -35,7 +35,7 @@ __all__ = ["default_out_dir", "run", "run_recording", "viewer_url"]
 
 
 def default_out_dir() -> Path:
-    """Return a new folder ``runs/YYYYmmdd-HHMMSS`` (``-2``, ``-3``, ... appended while one exists)."""
+    """Return a fresh output path ``runs/YYYYmmdd-HHMMSS`` (``-2``, ``-3``, ... appended while one exists)."""
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     base = Path("runs") / stamp
     path, n = base, 1
