@@ -173,8 +173,7 @@ class ControllerConfig:
     def filter_order(self) -> int | tuple[int, ...]:
         """Order of the UDE filter (0 for the laws without one; per element if a sequence)."""
         order = {"ude1": 1, "ude2": 2, "proposed": self.ude_order}.get(self.law, 0)
-        # np.ndim(order) > 0: a sequence of orders, one per element
-        return order if np.ndim(order) == 0 else tuple(cast(Sequence[int], order))
+        return order if np.ndim(order) == 0 else tuple(cast(Sequence[int], order))  # ndim > 0: a sequence
 
     def replace(self, **changes) -> ControllerConfig:
         """Return a copy with ``changes`` (``dataclasses.replace``)."""
@@ -264,11 +263,10 @@ class SlidingModeController:
         order = int(orders.max())
         self.chain = IntegratorChain(order, c.sample_time, c.integrator_rule, self.batch) if order else None
         tau, k = self.tau, self.k
-        self.coef: np.ndarray | None
         if order:
             # u_n = -(sb)^-1 (c0 sigma* + c1 I1 + c2 I2); order 1 is the order-2 chain with c2 = 0
             first = orders == 1
-            self.coef = np.stack(
+            self.coef: np.ndarray | None = np.stack(
                 [
                     np.where(first, 1.0 / tau, 2.0 / tau),
                     np.where(first, k / tau, (2.0 * tau * k + 1.0) / tau**2),
@@ -295,7 +293,7 @@ class SlidingModeController:
         self._decay = np.zeros(self.batch)
         self._u, self._sig = self.kernel_state.u, self.kernel_state.sig
         self._signals: dict[str, np.ndarray]
-        self._last: np.ndarray | None  # the signals (rows, N) of the last step from Python, at step _last_at
+        self._last: np.ndarray | None  # signals (rows, N) of the last step from Python (a compiled run fills _sig)
         self._signals_at, self._signals, self._last, self._last_at = -1, {}, None, -1
         self.reset()
 
@@ -356,7 +354,6 @@ class SlidingModeController:
         """The signals of the last step by name (``SIGNALS``; fresh arrays after each step)."""
         steps = int(self.kernel_state.i[smc_kernel.STEPS])
         if self._signals_at != steps:
-            # the last step's from Python, or the kernel state's (a compiled run fills _sig)
             sig = self._last if self._last is not None and self._last_at == steps else self._sig.copy()
             self._signals = dict(zip(smc_kernel.SIGNAL_ROWS[:-1], sig[:-1], strict=True))
             self._signals["branch"] = sig[-1] != 0.0  # BRANCH_OUTSIDE = 1 where outside

@@ -13,7 +13,6 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -32,9 +31,6 @@ from udesmc.simulation.rig import simulate_rig
 from udesmc.simulation.trajectory import Trajectory
 from udesmc.testbed.config import TestbedConfig, section_keys
 from udesmc.testbed.results import ChatterMetrics, ResponseMetrics, RunMetrics, ScenarioResult, TrackingRMS
-
-if TYPE_CHECKING:  # the engines import MuJoCo and scipy: built on first use (udesmc.plants.build_engine)
-    from udesmc.plants.rig import AnalyticRig, MujocoRig
 
 __all__ = [
     "CHATTER_WINDOW_START",
@@ -137,7 +133,7 @@ def _check_batchable(configs: list[TestbedConfig]) -> None:
 class Assembly:
     """The parts of a batch of runs, ready for :func:`udesmc.simulation.rig.simulate_rig`."""
 
-    plant: MujocoRig | AnalyticRig  # a testbed engine (udesmc.plants.ENGINES)
+    plant: plants.rig.MujocoRig | plants.rig.AnalyticRig  # a testbed engine (udesmc.plants.ENGINES)
     controller: Controller
     sensors: Sensors
     disturbance: DisturbanceBank
