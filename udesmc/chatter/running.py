@@ -182,12 +182,7 @@ def run_linear_job(job: LinearJob, hf_ratio_threshold: float = metrics.StatusRul
     n_delay = np.rint(np.asarray(job.delays_s) / h).astype(int)
     # one width per batch element (the controller broadcasts eps); ControllerConfig.eps is annotated float only
     cfg = ControllerConfig(
-        law=job.law,
-        surface="conventional",
-        k=st.k,
-        rho=st.rho,
-        eps=np.asarray(job.eps, float),  # type: ignore[arg-type]
-        sample_time=h,
+        law=job.law, surface="conventional", k=st.k, rho=st.rho, eps=np.asarray(job.eps, float), sample_time=h
     )
     ctl = SlidingModeController(cfg, SEC5_A, SEC5_B, SEC5_S, batch=len(job.lags))
     run = lagged_loop.simulate_lagged(

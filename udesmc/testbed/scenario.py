@@ -20,7 +20,7 @@ from udesmc import errors, metrics, plants
 from udesmc.control import model_following
 from udesmc.control.guard import build_controller
 from udesmc.control.model_following import TAU_LAYER, Design
-from udesmc.control.protocol import ControllerContext
+from udesmc.control.protocol import Controller, ControllerContext
 from udesmc.estimation.setup import estimator_settings, wrap
 from udesmc.rig import analytic
 from udesmc.rig.options import ModelOptions
@@ -133,8 +133,8 @@ def _check_batchable(configs: list[TestbedConfig]) -> None:
 class Assembly:
     """The parts of a batch of runs, ready for :func:`udesmc.simulation.rig.simulate_rig`."""
 
-    plant: object
-    controller: object
+    plant: plants.rig.MujocoRig | plants.rig.AnalyticRig  # a testbed engine (udesmc.plants.ENGINES)
+    controller: Controller
     sensors: Sensors
     disturbance: DisturbanceBank
     reference_model: ReferenceModel
@@ -150,7 +150,7 @@ def _reference(config: TestbedConfig, batch: int):
         buf[:] = r(t)
         return buf
 
-    reference.at = r.at  # the same values at many times (the compiled loop's block inputs)
+    reference.at = r.at  # type: ignore[attr-defined]  # a function's attribute: the same values at many times (the compiled loop's block inputs)
     return r, reference
 
 
