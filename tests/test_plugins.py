@@ -8,7 +8,10 @@ traceback with exit 4.
 from __future__ import annotations
 
 import json
+import sys
 import textwrap
+import threading
+import types
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +21,7 @@ from udesmc import errors
 from udesmc.cli import main
 from udesmc.control.guard import GuardedController
 from udesmc.control.protocol import ControllerContext
+from udesmc.control.registry import controller_class
 from udesmc.scale import sweep as sw
 from udesmc.testbed import config as cfgmod
 from udesmc.testbed.scenario import run_scenarios
@@ -258,3 +262,42 @@ def test_sweep_with_a_missing_plugin_class_is_one_line_before_any_work(plugin_di
     assert main(["sweep", str(plugin_dir / "s.toml"), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Nope" in err and not (tmp_path / "o").exists()
+
+
+SLOW_IMPORT = """
+import plugin_gate
+
+class First:
+    def reset(self):
+        pass
+    def step(self, t, y):
+        return 0.0
+
+plugin_gate.started.set()
+plugin_gate.proceed.wait(timeout=plugin_gate.pause)
+
+class Second(First):
+    pass
+"""
+
+
+def test_a_thread_asking_for_a_plugin_file_another_thread_is_importing_gets_the_whole_module(tmp_path, monkeypatch):
+    """Two threads of one process (a thread pool's, a Dask worker's two threads running two points of one sweep)
+    load the same file: the second waits for the first's import instead of taking the half-run module, whose
+    later classes do not exist yet ("pd.py has no class 'Raises'" from tests/scale/test_sweep.py, once). The
+    first thread's import stops after class First until the second thread has asked for class Second (the
+    module's pause ends it if the second waits, as it must); the second gets Second."""
+    gate = types.SimpleNamespace(started=threading.Event(), proceed=threading.Event(), pause=0.5)
+    monkeypatch.setitem(sys.modules, "plugin_gate", gate)
+    path = tmp_path / "slow_import.py"
+    path.write_text(SLOW_IMPORT)
+    first = {}
+    thread = threading.Thread(target=lambda: first.setdefault("cls", controller_class(f"{path}:First")))
+    thread.start()
+    assert gate.started.wait(timeout=60), "the first thread's import did not start"
+    try:
+        second = controller_class(f"{path}:Second")  # while the first thread's import is paused
+    finally:
+        gate.proceed.set()
+        thread.join()
+    assert second.__name__ == "Second" and issubclass(second, first["cls"])

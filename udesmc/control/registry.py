@@ -20,6 +20,7 @@ import hashlib
 import importlib
 import importlib.util
 import sys
+import threading
 from pathlib import Path
 
 from udesmc import errors
@@ -56,7 +57,18 @@ def _split(spec: str) -> tuple[str, str]:
     return target, name
 
 
+#: guards the plugin modules in sys.modules: a module is there while its code runs (as an import puts it), so
+#: a second thread that asked for the same file (a thread pool's or a Dask worker's threads running points of
+#: one sweep) would take the half-run module, whose later classes do not exist yet; it waits instead
+_LOAD_LOCK = threading.RLock()
+
+
 def _load_file(path: Path, spec: str):
+    with _LOAD_LOCK:
+        return _load_file_locked(path, spec)
+
+
+def _load_file_locked(path: Path, spec: str):
     # a stable module name per file, so that worker processes that load the same file agree
     name = "udesmc_plugin_" + hashlib.sha256(str(path).encode()).hexdigest()[:12]
     if name in sys.modules:
