@@ -164,10 +164,15 @@ def _numba():
     return numba
 
 
-def _kernel_sources() -> list[Path]:
-    """The package's modules that hold compiled code, this one included, found by their source (the
-    same list in every process, whatever it has imported), plus the files of compiled functions and
-    kernels defined elsewhere (a test's).
+def _kernel_sources(fn=None) -> list[Path]:
+    """Return the files whose source names the cache folder.
+
+    The package's modules that hold compiled code, this one included, found by their source (the same
+    list in every process, whatever it has imported), plus the files of kernels defined elsewhere (a
+    test's) and the file of ``fn``, the function to compile, when it is defined elsewhere. The files of
+    other compiled functions do not enter: a compiled function calls kernels, never another compiled
+    function, so they do not change its code, and with them a test's function would land in a folder
+    that depends on what the process compiled before (compiled again in every test session).
     """
     if "sources" not in _state:
         root = Path(__file__).parent
@@ -178,23 +183,25 @@ def _kernel_sources() -> list[Path]:
             and any(mark in f.read_text(encoding="utf-8", errors="replace") for mark in _KERNEL_MARKS)
         )
     files = set(_state["sources"])
-    for fn in [*_COMPILED, *_KERNELS]:  # compiled functions and kernels of other packages (a test's)
-        path = getattr(sys.modules.get(fn.__module__), "__file__", None)
+    for func in [*_KERNELS, *([fn] if fn is not None else [])]:  # kernels of other packages (a test's), fn
+        path = getattr(sys.modules.get(func.__module__), "__file__", None)
         if path:
             files.add(Path(path))
     return sorted(files)
 
 
-def cache_dir() -> Path:
-    """The folder of the compiled kernels: ``$UDESMC_CACHE_DIR`` (default ``$XDG_CACHE_HOME/udesmc`` or
-    ``~/.cache/udesmc``) / ``numba-<hash>``, the hash over numba's version, its optimisation level and
-    the source of every module with compiled code (:func:`_kernel_sources`).
+def cache_dir(fn=None) -> Path:
+    """Return the folder of the compiled kernels (of ``fn``, when given).
+
+    ``$UDESMC_CACHE_DIR`` (default ``$XDG_CACHE_HOME/udesmc`` or ``~/.cache/udesmc``) / ``numba-<hash>``,
+    the hash over numba's version, its optimisation level and the source of every module with compiled
+    code (:func:`_kernel_sources`, with ``fn``'s file when ``fn``, the function to compile, is given).
     """
     numba = _numba()
 
     digest = hashlib.sha256(numba.__version__.encode())
     digest.update(str(numba.config.OPT).encode())
-    for path in _kernel_sources():
+    for path in _kernel_sources(fn):
         digest.update(str(path.name).encode())
         digest.update(path.read_bytes())
     root = os.environ.get(ENV_CACHE) or os.path.join(
@@ -304,8 +311,8 @@ def compile(fn):
             return _COMPILED[fn]
         numba = _numba()
         _build()
-        _COMPILED[fn] = None  # its module joins the cache hash
-        folder = cache_dir()
+        _COMPILED[fn] = None
+        folder = cache_dir(fn)  # its module joins the cache hash
         try:
             folder.mkdir(parents=True, exist_ok=True)
             cache = os.access(folder, os.W_OK)
