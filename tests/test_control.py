@@ -50,7 +50,7 @@ def drive_with_sigma(config: ControllerConfig, sigma: np.ndarray, t: np.ndarray)
     """
     ctrl = SlidingModeController(config, np.zeros((2, 2)), B, S)
     out = {f: np.empty(len(t)) for f in ("u_n", "u_eq", "e_hat", "sigma_star")}
-    for i, (ti, si) in enumerate(zip(t, sigma)):
+    for i, (ti, si) in enumerate(zip(t, sigma, strict=True)):
         ctrl.step(ti, np.array([[0.0, si]]))
         for f in out:
             out[f][i] = ctrl.signals[f][0]
@@ -308,7 +308,8 @@ def test_ude_estimate_converges_to_constant_disturbance():
     1e-4 after 10 tau. The sampled loop adds a first-order term that couples e~ to the slow
     sigma* mode (measured: about 57 h, 5.7e-3 at h = 1e-4, 1.1e-2 at 2e-4), so the test asserts
     (a) |e~| < 1e-2 after 10 tau at h = 1e-4, (b) that residual halves with h (ratio 1.8-2.2:
-    a sampling effect, not a bias of the estimator), (c) |e~| < 1e-5 after 2 s (it decays with the slow modes, 1.5e-6 measured).
+    a sampling effect, not a bias of the estimator), (c) |e~| < 1e-5 after 2 s (it decays with the
+    slow modes, 1.5e-6 measured).
     A failure means the UDE does not estimate a constant lumped uncertainty.
     """
     tau = 1e-3
@@ -428,7 +429,7 @@ def test_per_element_options_equal_separate_runs():
         ("sigma_star", "freeze", 1),
         ("sigma_star", "integrate", 2),
     ]
-    gates, policies, orders = zip(*combos)
+    gates, policies, orders = zip(*combos, strict=True)
     h = 5e-4
     cfg = ControllerConfig(
         law="proposed", gate_variable=gates, integrator_policy=policies, ude_order=orders, sample_time=h

@@ -1,5 +1,6 @@
-"""Bad input: a ConfigError (a ValueError) naming the parameter, its value and the allowed range; the command line prints one line and exits with 2; a diverging simulation stops with
-SimulationDiverged naming the time and the state."""
+"""Bad input: a ConfigError (a ValueError) naming the parameter, its value and the allowed range; the command
+line prints one line and exits with 2; a diverging simulation stops with SimulationDiverged naming the time
+and the state."""
 
 from __future__ import annotations
 

@@ -140,14 +140,17 @@ def test_compiled_loop_equals_the_numpy_path_for_every_sat_reading(reading):
     d = parts.design
     law = ControllerConfig(law="sat", sat_reading=reading, k=5.0, rho=5.0, eps=5e-3 * d.sb * d.sb, sample_time=1e-4)
     ctrl = ModelFollowingController(law, d.A, d.B, d.s, d.T, d.A_m, d.B_m, parts.reference_model.reference, batch=1)
-    run = lambda: closed_loop(
-        parts.plant,
-        ctrl,
-        cfg.run.t_final,
-        sensors=parts.sensors,  # noqa: E731
-        disturbance=parts.disturbance,
-        reference_model=parts.reference_model,
-    )
+
+    def run():
+        return closed_loop(
+            parts.plant,
+            ctrl,
+            cfg.run.t_final,
+            sensors=parts.sensors,
+            disturbance=parts.disturbance,
+            reference_model=parts.reference_model,
+        )
+
     assert kernel.compiled_body(parts.plant, parts.sensors, parts.reference_model, ctrl) is not None
     with jit.disabled():
         a = run()
@@ -369,7 +372,10 @@ def test_a_kernel_state_holding_two_kernel_states_compiles_and_equals_the_numpy_
     cache = jit.cache_dir().parent / "tests-composite"
     env = {**os.environ, jit.ENV_CACHE: str(cache), jit.ENV_WAIT: "1"}
     out = tmp_path / "composite.npz"
-    code = f"import sys; sys.path.insert(0, {str(script.parent)!r}); import kernel_composite; kernel_composite.main({str(out)!r})"
+    code = (
+        f"import sys; sys.path.insert(0, {str(script.parent)!r}); "
+        f"import kernel_composite; kernel_composite.main({str(out)!r})"
+    )
     subprocess.run([sys.executable, "-c", code], check=True, env=env, timeout=600)
     got = np.load(out)
     assert int(got["compiled_runs"]) == 2 * 2001, "the compiled body did not run the whole run"

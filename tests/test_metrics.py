@@ -36,7 +36,8 @@ def test_dominant_frequency_within_one_bin(f0):
 
 
 def test_zero_crossing_rate_of_tone_is_twice_frequency():
-    """A tone of f Hz crosses zero 2 f times a second (a chatter cycle of f_ch: about 2 f_ch), within 1 crossing / span."""
+    """A tone of f Hz crosses zero 2 f times a second (a chatter cycle of f_ch: about 2 f_ch), within 1 crossing
+    / span."""
     f0 = 7.3
     x = np.sin(2 * np.pi * f0 * T + 0.1)
     zcr = metrics.zero_crossing_rate(x, DT)[0]

@@ -200,8 +200,8 @@ def test_nominal_plant_without_disturbance_tracks_the_model_essentially_exactly(
     """No uncertainty (plant.uncertainty = {}), d = 0, no voltage limit, 1 s at h = 2e-4 s:
     the true lumped uncertainty is zero (|e| < 1e-12 V), y - y_m stays below 1e-5 of the
     0.5 rad step (measured: 1.4e-7 rad, a sampling effect of the step in r), and sigma stays
-    below 1e-3 (measured 3.6e-4, from the first samples after the step). A failure means z = T x, the model or the design model
-    disagree with the plant even when there is nothing to reject."""
+    below 1e-3 (measured 3.6e-4, from the first samples after the step). A failure means z = T x, the model or
+    the design model disagree with the plant even when there is nothing to reject."""
     c = cfgmod.apply_overrides(
         cfgmod.TestbedConfig(),
         [

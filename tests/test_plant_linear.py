@@ -37,7 +37,7 @@ def reference(x0, u_held, h, v):
     out = [x.copy()]
     for k, uk in enumerate(u_held):
         sol = solve_ivp(
-            lambda t, y: A_TRUE @ y + B_TRUE * uk + B * v(t),
+            lambda t, y, uk=uk: A_TRUE @ y + B_TRUE * uk + B * v(t),
             (k * h, (k + 1) * h),
             x,
             method="DOP853",

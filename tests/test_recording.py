@@ -139,7 +139,7 @@ def test_multi_run_prefixes_and_identical_axes(tmp_path):
     runs = [synthetic_run("mujoco/proposed/tau=0.01", n=301), synthetic_run("mujoco/proposed/tau=0.001", n=401)]
     runs[1].series["tracking/error"] = 3.0 * runs[1].series["tracking/error"]
     summary = read_recording_summary(write_recording(tmp_path / "two.rrd", runs))
-    for run, n in zip(runs, (301, 401)):
+    for run, n in zip(runs, (301, 401), strict=True):
         prefix = entity_prefix(run.name)
         assert prefix == run.name.replace("=", "\\=")
         for key in KEYS + SCENE_KEYS:
@@ -151,7 +151,7 @@ def test_multi_run_prefixes_and_identical_axes(tmp_path):
     by_run = {r.name: [v for v in views if v.run == r.name] for r in runs}
     a, b = by_run.values()
     assert [v.name for v in a] == [v.name for v in b]
-    for va, vb in zip(a, b):
+    for va, vb in zip(a, b, strict=True):
         if va.kind == "series":
             ya, yb = va.view.properties["ScalarAxis"], vb.view.properties["ScalarAxis"]
             assert str(ya) == str(yb), va.name

@@ -112,7 +112,8 @@ def test_constant_reading_holds_sigma_at_the_lower_layer_edge():
     the layer u_n = -rho/eps drives sigma s b down by at most one edge step
     h (1 + E) (s b)^2 (rho/eps)/eps = 0.015 eps per sample; below the edge u_n = +rho drives it
     back up ((1 + E) rho = 3 exceeds |v| <= 2 plus the small state terms), so it switches in a
-    band of about one edge step around -eps: bound 2 edge steps. And it spends a large part of the time (> 30 %) outside the layer.
+    band of about one edge step around -eps: bound 2 edge steps. And it spends a large part of the time
+    (> 30 %) outside the layer.
     A failure means the reading does not behave as its docstring says.
     """
     rho, eps, h = 5.0, 0.2, 2e-4

@@ -64,7 +64,7 @@ def table1():
     eps = np.array([e for _ in (SIN, SAW) for e in EPS_VALUES])
     cfg = ControllerConfig(law="sat", k=K, rho=RHO, eps=eps, sample_time=H)
     r, _ = rms_sigma(cfg, dists)
-    return {(d.kind, e): float(v) for d, e, v in zip(dists, eps, r)}
+    return {(d.kind, e): float(v) for d, e, v in zip(dists, eps, r, strict=True)}
 
 
 @pytest.fixture(scope="module")
@@ -75,7 +75,7 @@ def table2_3():
     orders = tuple([1] * 6 + [2])
     cfg = ControllerConfig(law="proposed", k=K, rho=RHO, eps=0.02, tau=tau, ude_order=orders, sample_time=H)
     r, _ = rms_sigma(cfg, dists)
-    out = {(d.kind, t, o): float(v) for d, t, o, v in zip(dists, tau, orders, r)}
+    out = {(d.kind, t, o): float(v) for d, t, o, v in zip(dists, tau, orders, r, strict=True)}
     return out
 
 

@@ -106,12 +106,12 @@ _case = st.tuples(
 
 def _simulate(cases):
     """Both eps for every case in one batch: (ratio, in-layer flag, theory ratio) per case."""
-    rho, amp, omega, saw, start_frac, periods = (np.array(v) for v in zip(*cases))
+    rho, amp, omega, saw, start_frac, periods = (np.array(v) for v in zip(*cases, strict=True))
     period = 2 * np.pi / omega
     periods = np.maximum(1, np.minimum(periods, np.floor(MAX_WINDOW / period + 1e-9))).astype(int)
     start = T_SETTLE + start_frac * period
     end = start + periods * period
-    dists = [Disturbance("sawtooth" if sw else "sinusoidal", a, w) for a, w, sw in zip(amp, omega, saw)]
+    dists = [Disturbance("sawtooth" if sw else "sinusoidal", a, w) for a, w, sw in zip(amp, omega, saw, strict=True)]
     n = len(cases)
     cfg = ControllerConfig(law="sat", k=K, rho=np.concatenate([rho, rho]), eps=np.repeat(EPS, n), sample_time=H)
     ctrl = SlidingModeController(cfg, A, B, S, batch=2 * n)
@@ -125,7 +125,7 @@ def _simulate(cases):
     )
     t = traj.t[None, :]
     in_window = (t >= np.tile(start, 2)[:, None]) & (t < np.tile(end, 2)[:, None])
-    rms = np.array([metrics.rms(row[mask])[0] for row, mask in zip(traj.signals["sigma"], in_window)])
+    rms = np.array([metrics.rms(row[mask])[0] for row, mask in zip(traj.signals["sigma"], in_window, strict=True)])
     settled = (t >= T_SETTLE) & (t < np.tile(end, 2)[:, None])
     inside = ~np.any(traj.signals["branch"] & settled, axis=1)
     theory = theory_rms(rho, EPS[1], amp, omega, saw) / theory_rms(rho, EPS[0], amp, omega, saw)

@@ -31,8 +31,9 @@ def test_cycle_needs_the_ratio_and_the_volt_floor():
 
 
 def test_a_tone_above_the_cutoff_is_a_cycle_and_the_slow_motion_is_not():
-    """2 V at 300 Hz on a 1 V, 3.9 Hz swing: E_HF about 0.8 (0.78: Welch segments of 2 swing periods) and sqrt(2) V RMS above 20 Hz, the chatter frequency is
-    the tone's; the swing alone has no cycle (its Welch peak stays f_dominant_hz only)."""
+    """2 V at 300 Hz on a 1 V, 3.9 Hz swing: E_HF about 0.8 (0.78: Welch segments of 2 swing periods) and
+    sqrt(2) V RMS above 20 Hz, the chatter frequency is the tone's; the swing alone has no cycle (its Welch
+    peak stays f_dominant_hz only)."""
     dt = 1e-3
     t = np.arange(4000) * dt
     slow = np.sin(2 * np.pi * 3.9 * t)

@@ -283,7 +283,7 @@ def test_fronts_json_layout_points_pareto_summary_dominance(small_fronts):
         assert set(e["laws"]) == set(r["laws"])
         for pair in e["dominance"]:
             assert len(pair) == 2 and set(pair) <= set(r["laws"])
-        for law, L in e["laws"].items():
+        for L in e["laws"].values():
             assert {"points", "pareto", "summary"} <= set(L)
             for p in L["points"]:
                 assert set(fr.POINT_KEYS) <= set(p)

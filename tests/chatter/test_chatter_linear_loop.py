@@ -37,7 +37,7 @@ def _drive(plant, u, d):
     plant.reset()
     x = np.zeros((plant.batch, plant.n))
     out = [plant.state(x).copy()]
-    for uk, dk in zip(u, d):
+    for uk, dk in zip(u, d, strict=True):
         plant.advance(uk, dk[:, None])
         out.append(plant.state(x).copy())
     return np.stack(out, axis=1)

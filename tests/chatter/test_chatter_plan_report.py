@@ -47,7 +47,7 @@ def test_feasibility_and_scaling_configs_equal_the_set_string_derivation(d, quic
         k = t.key
         h = 1.0 / k.rate_hz
         assert [c.controller.tau for c in t.job.configs] == list(k.taus)
-        for tau, cfg in zip(k.taus, t.job.configs):
+        for tau, cfg in zip(k.taus, t.job.configs, strict=True):
             want = _from_strings(
                 d["base"]["set"],
                 f["set"],

@@ -115,7 +115,7 @@ def test_two_envs_with_the_same_seed_give_bit_identical_episodes():
     a, b, c = _env(**kwargs), _env(**kwargs), _env(**kwargs)
     first = [_episode(a, actions, seed=7), _episode(a, actions)]  # the second episode continues the seeding
     second = [_episode(b, actions, seed=7), _episode(b, actions)]
-    for x, y in zip(first, second):
+    for x, y in zip(first, second, strict=True):
         for key in ("obs", "reward", "state"):
             assert np.array_equal(x[key], y[key]), key
         assert x["uncertainty"] == y["uncertainty"] and x["reference"] == y["reference"]
@@ -398,7 +398,8 @@ def test_the_readme_gym_example_reproduces_udesmc_run_bit_for_bit(tmp_path, caps
     assert cli.main(["run", "--out", str(out), *[a for s in sets for a in ("--set", s)]]) == 0
     summary = json.loads((out / "summary.json").read_text())["metrics"]
     want = run_metrics(ref.trajectory, episode.plant.voltage_limit or None)[0]
-    assert summary["tracking_rms"] == dict(want["tracking_rms"]) and summary["max_abs_control"] == want["max_abs_control"]
+    assert summary["tracking_rms"] == dict(want["tracking_rms"])
+    assert summary["max_abs_control"] == want["max_abs_control"]
     y_m = ref.trajectory.extra["z_m"][0, 1:, 0]
     rms = np.sqrt(np.mean(np.square(states[1:, 0] + states[1:, 1] - y_m)))
     assert f"{rms:.2g} rad" in printed and "0.0049 rad" in _readme_block("## Use it from Gymnasium")

@@ -2,6 +2,7 @@
 (A/B and step response within 1e-3, gain within 0.1 dB, phase within 1 deg, spring stiffness
 within 1 %)."""
 
+import itertools
 import json
 
 import numpy as np
@@ -119,4 +120,4 @@ def test_rk4_converges_with_timestep(report):
     """Halving the RK4 step shrinks the linearization error (4th order: ~16x)."""
     conv = [c for c in report[0]["timestep_convergence"] if c["integrator"] == "RK4"]
     errors = [c["max_relative_error"] for c in sorted(conv, key=lambda c: -c["timestep"])]
-    assert all(b < a / 8 for a, b in zip(errors, errors[1:])), errors
+    assert all(b < a / 8 for a, b in itertools.pairwise(errors)), errors

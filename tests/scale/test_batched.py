@@ -23,7 +23,7 @@ def _configs(n, extra=(), seed=3):
     rng = np.random.default_rng(seed)
     out = []
     for f in rng.uniform(0.6, 1.4, (n, len(FACTORS))):
-        sets = [f"plant.uncertainty.{k}={float(v)!r}" for k, v in zip(FACTORS, f)]
+        sets = [f"plant.uncertainty.{k}={float(v)!r}" for k, v in zip(FACTORS, f, strict=True)]
         out.append(apply_overrides(Config(), ["run.t_final=0.2", *extra, *sets]))
     return out
 

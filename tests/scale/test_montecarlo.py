@@ -71,12 +71,14 @@ def test_end_to_end_small(tmp_path):
     expected = mc.batch_size_for(apply_overrides(Config(), SHORT), 3, n=4, workers=mc.workers_for())
     assert res["n"] == 4 and res["batch_size"] == expected and set(res["controllers"]) == {"proposed", "sat"}
     assert res["specification"] == {"tracking_rms_max_rad": 0.025, "saturation_fraction_max": 0.05}
-    for law, c in res["controllers"].items():
+    for c in res["controllers"].values():
         assert len(c["runs"]) == 4
         rms = [r["metrics"]["tracking_rms"]["x1"] for r in c["runs"]]
         assert c["summary"]["tracking_rms_x1"]["max"] == pytest.approx(max(rms), rel=1e-12)
         assert c["worst_plant"]["index"] == int(np.argmax(rms))
-        met = [r <= 0.025 and run["metrics"]["saturation_fraction"] <= 0.05 for r, run in zip(rms, c["runs"])]
+        met = [
+            r <= 0.025 and run["metrics"]["saturation_fraction"] <= 0.05 for r, run in zip(rms, c["runs"], strict=True)
+        ]
         assert c["fraction_meeting_spec"] == pytest.approx(np.mean(met))
     # the batches equal a single run of the worst plant (no mixing across the batch axis)
     c = res["controllers"]["sat"]
@@ -129,7 +131,7 @@ def test_online_metrics_equal_the_full_trajectory_path():
                 yield f"{prefix}{k}", v
 
     for law in ("proposed", "sat"):
-        for a, b in zip(online["controllers"][law]["runs"], full["controllers"][law]["runs"]):
+        for a, b in zip(online["controllers"][law]["runs"], full["controllers"][law]["runs"], strict=True):
             fa, fb = dict(flat(a["metrics"])), dict(flat(b["metrics"]))
             assert fa.keys() == fb.keys()
             for key in fa:

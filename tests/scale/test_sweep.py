@@ -91,7 +91,7 @@ def test_points_that_differ_in_per_run_values_share_a_batch(sweep_file):
     assert [[p["controller.law"] for _, p in b] for b in one] == [["proposed", "proposed"], ["sat", "sat"]]
     assert [len(b) for b in sw.batches(base, todo, workers=2)] == [1, 1, 1, 1]
     batch = sw.run_points(base, [p for _, p in one[1]])
-    for (_, p), rec in zip(one[1], batch):
+    for (_, p), rec in zip(one[1], batch, strict=True):
         alone = sw.run_point(base, p)
         assert rec["status"] == alone["status"] == "ok"
         assert rec["metrics"]["tracking_rms"]["x1"] == pytest.approx(alone["metrics"]["tracking_rms"]["x1"], rel=1e-12)
