@@ -367,10 +367,13 @@ def test_a_kernel_state_holding_two_kernel_states_compiles_and_equals_the_numpy_
     state is a namedtuple of the estimator's and the law's kernel states, its control kernel calls both.
     numba compiles the nested states, the compiled body runs every half-sample, and the numbers equal the
     Python path's. In a process of its own with its own cache folder: the compiled loop's cache index
-    records the types it was compiled for, and a test's type must not enter the index udesmc loads."""
+    records the types it was compiled for, and a test's type must not enter the index udesmc loads. At LLVM's
+    -O0 (NUMBA_OPT=0): its cache is the test's own, so it compiles on every cold cache (CI's), in 2/3 of
+    -O1's CPU time (25 s against 37 s, measured side by side), and without fast-math every level keeps IEEE
+    semantics: the same numbers (the claim compares the compiled run with the Python path's to the bit)."""
     script = Path(__file__).with_name("kernel_composite.py")
     cache = jit.cache_dir().parent / "tests-composite"
-    env = {**os.environ, jit.ENV_CACHE: str(cache), jit.ENV_WAIT: "1"}
+    env = {**os.environ, jit.ENV_CACHE: str(cache), jit.ENV_WAIT: "1", "NUMBA_OPT": "0"}
     out = tmp_path / "composite.npz"
     code = (
         f"import sys; sys.path.insert(0, {str(script.parent)!r}); "
