@@ -113,6 +113,7 @@ nav:
       - Assumptions: assumptions.md
   - Design:
       - Architecture: architecture.md
+      - Changelog: repo/CHANGELOG.md
   - API reference:
       - api/index.md
       - Configuration: api/configuration.md

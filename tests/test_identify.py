@@ -46,6 +46,7 @@ def test_replay_of_the_true_rig_reproduces_the_testbed_run_to_round_off(truth_se
     assert max(score.values()) < 1e-10, score
 
 
+@pytest.mark.claims
 def test_data_made_by_the_base_model_calibrates_to_it_unchanged(tmp_path):
     base = demo.true_config()  # the base model is the rig that made the data; no noise, its velocity columns
     t, v, x = _session(base, 6.0)
@@ -73,6 +74,7 @@ def demo_run(tmp_path_factory):
     return out, json.loads((out / "identify.json").read_text())
 
 
+@pytest.mark.claims
 def test_demo_recovers_every_identifiable_parameter_within_5_percent_with_the_truth_in_its_interval(demo_run):
     out, doc = demo_run
     assert {p.name for p in out.iterdir()} >= FILES
