@@ -13,8 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from udesmc.chatter import biased as B
-from udesmc.chatter import prediction as P
+from udesmc.chatter import biased, prediction
 from udesmc.chatter.plan import SEC5_A, SEC5_B, SEC5_DA, SEC5_DB, SEC5_S
 from udesmc.chatter.rig_loop import rig_sampled_loop, rig_sampled_response
 from udesmc.control.smc import ControllerConfig, SlidingModeController
@@ -31,7 +30,7 @@ def _rig(sets):
 
 def _leaky_integrator(h, k=1e-3, d=0):
     """sigma' = -k sigma + (u + e0): the sliding dynamics with an exact model (k small: nearly an integrator)."""
-    return B.SampledLoop.of_plant(np.zeros((1, 1)), [1.0], [1.0], np.zeros((1, 1)), [1.0], k, h, d)
+    return biased.SampledLoop.of_plant(np.zeros((1, 1)), [1.0], [1.0], np.zeros((1, 1)), [1.0], k, h, d)
 
 
 @pytest.mark.parametrize("delay", [0, 2])
@@ -51,7 +50,7 @@ def test_integrator_duty_cycle_and_amplitude_follow_the_closed_form():
     (amplitude c h)."""
     h, c = 1e-3, 1.0
     e0 = c * (math.sqrt(2) - 1)  # irrational duty: quasi-periodic
-    cy = B.biased_sampled_cycles(_leaky_integrator(h), c, [e0, -e0], 0.05, 2.0)
+    cy = biased.biased_sampled_cycles(_leaky_integrator(h), c, [e0, -e0], 0.05, 2.0)
     p = (c - e0) / (2 * c)
     assert cy[0].duty == pytest.approx(p, abs=2e-3)
     assert cy[0].f_hz == pytest.approx(p / h, rel=2e-3)
@@ -64,7 +63,7 @@ def test_integrator_duty_cycle_and_amplitude_follow_the_closed_form():
     leaky = _leaky_integrator(h, k=k)
     lo, hi = leaky.periodic_solution([1, -1, -1], c)[1]
     assert 0 < hi - lo < k * h * c and abs(0.5 * (lo + hi) - c / 3) < k * h * c
-    mid = B.biased_sampled_cycles(leaky, c, [0.5 * (lo + hi)])[0]
+    mid = biased.biased_sampled_cycles(leaky, c, [0.5 * (lo + hi)])[0]
     assert mid.pattern in ("+--", "-+-", "--+") and mid.f_hz == pytest.approx(1 / (3 * h), rel=1e-9)
     assert mid.bias_interval == pytest.approx((lo, hi), rel=1e-9)
 
@@ -75,9 +74,9 @@ def test_unbiased_special_case_is_the_symmetric_sampled_cycle():
     symmetric about 0 and its periodic solution is the symmetric search's."""
     cfg = _rig(["plant.computation_delay_samples=1"])
     loop, Wd = rig_sampled_loop(cfg), rig_sampled_response(cfg)
-    sym = P.sampled_relay_cycles(Wd, 5.0, 1e-3, 10)
+    sym = prediction.sampled_relay_cycles(Wd, 5.0, 1e-3, 10)
     assert [round(cy.f_hz, 3) for cy in sym] == [166.667]
-    cy = B.biased_sampled_cycles(loop, 5.0, [0.0])[0]
+    cy = biased.biased_sampled_cycles(loop, 5.0, [0.0])[0]
     assert cy.pattern in ("+++---", "---+++", "-+++--", "--+++-", "+---++", "++---+")
     assert cy.f_hz == pytest.approx(sym[0].f_hz, rel=1e-9)
     sigma, (lo, hi) = loop.periodic_solution([1, 1, 1, -1, -1, -1], 5.0, 0.0)
@@ -99,8 +98,8 @@ def test_biased_pattern_matches_the_closed_loop_simulation_of_the_sec5_plant():
     dist = DisturbanceBank([Disturbance("constant", e) for e in biases])
     run = closed_loop(plant, ctl, 2.0, disturbance=dist, x0=[1e-5, 0.0], record=("u_n", "sigma"))
     w = run.window(1.4)
-    loop = B.SampledLoop.of_plant(A_t, b_t, SEC5_S, SEC5_A, SEC5_B, 5.0, h, n_delay)
-    pred = B.biased_sampled_cycles(loop, c, biases, keep_s=0.6)
+    loop = biased.SampledLoop.of_plant(A_t, b_t, SEC5_S, SEC5_A, SEC5_B, 5.0, h, n_delay)
+    pred = biased.biased_sampled_cycles(loop, c, biases, keep_s=0.6)
     for i, e0 in enumerate(biases):
         q = np.sign(run.signals["u_n"][i, w])
         starts = np.nonzero((q[1:] > 0) & (q[:-1] < 0))[0]
@@ -119,38 +118,38 @@ def test_windowed_prediction_sits_at_the_turning_point_of_the_bias():
     h, c = 1e-3, 1.0
     loop = _leaky_integrator(h)
     df = 1 / (256 * h)
-    win = B.windowed_cycle(loop, c, lambda t: 0.4 * np.sin(t), 1.0, 2.5, 256, samples=61)
+    win = biased.windowed_cycle(loop, c, lambda t: 0.4 * np.sin(t), 1.0, 2.5, 256, samples=61)
     f_peak = (c - 0.4) / (2 * c) / h
     assert win["peak_bin_hz"] == pytest.approx(f_peak, abs=df / 2)
     assert win["band_hz"][0] <= win["f_ch_hz"] <= win["band_hz"][1]
     assert win["f_ch_hz"] == pytest.approx(f_peak, rel=0.02)
     assert win["bias_range_v"][1] == pytest.approx(0.4, abs=1e-3)
-    const = B.windowed_cycle(loop, c, lambda t: np.full(np.shape(t), 0.25), 0.0, 1.0, 256, samples=5)
-    assert const["f_ch_hz"] == pytest.approx(B.biased_sampled_cycles(loop, c, [0.25], 0.2, 2.0)[0].f_hz, abs=df)
+    const = biased.windowed_cycle(loop, c, lambda t: np.full(np.shape(t), 0.25), 0.0, 1.0, 256, samples=5)
+    assert const["f_ch_hz"] == pytest.approx(biased.biased_sampled_cycles(loop, c, [0.25], 0.2, 2.0)[0].f_hz, abs=df)
 
 
 def test_continuous_biased_relay_of_an_integrator_with_delay_has_the_closed_form_period():
     """W = b e^{-s tau}/s, u_n = -c sgn(sigma), bias e0: T = tau (2 + a1/a2 + a2/a1) with a1 = c + e0,
     a2 = c - e0; duty a2/(a1 + a2); amplitude b tau c (derived in docs/chatter-metrics.md)."""
     b, tau, c = 2.0, 1e-3, 1.0
-    W = P.first_order_lag_delay(b, 0.0, 0.0, tau)
+    W = prediction.first_order_lag_delay(b, 0.0, 0.0, tau)
     for e0 in (0.0, 0.4):
         a1, a2 = c + e0, c - e0
-        f, amp, duty = B.biased_relay_continuous(W, c, e0, 10.0, 1e5)
+        f, amp, duty = biased.biased_relay_continuous(W, c, e0, 10.0, 1e5)
         assert f == pytest.approx(1 / (tau * (2 + a1 / a2 + a2 / a1)), rel=1e-6)
         assert duty == pytest.approx(a2 / (a1 + a2), abs=1e-9)
         assert amp == pytest.approx(b * tau * c, rel=2e-3)
-    assert B.biased_relay_continuous(W, c, 1.0, 10.0, 1e5) is None  # |e0| >= c: no switching
+    assert biased.biased_relay_continuous(W, c, 1.0, 10.0, 1e5) is None  # |e0| >= c: no switching
 
 
 def test_continuous_biased_relay_reduces_to_the_lprs_and_matches_a_relay_loop_simulation():
     """W = e^{-0.2 s}/(s + 1), c = 1: e0 = 0 gives the LPRS period 0.7332 s; e0 = 0.3 (finite DC gain, so the
     duty is corrected by the fixed point) against an explicit-Euler relay loop (step 0.2 ms, 40 s, last 20 s):
     period and duty within 0.5 %."""
-    W = P.first_order_lag_delay(1.0, 1.0, 0.0, 0.2)
-    f0, _, d0 = B.biased_relay_continuous(W, 1.0, 0.0, 0.5, 100.0, terms=2001)
+    W = prediction.first_order_lag_delay(1.0, 1.0, 0.0, 0.2)
+    f0, _, d0 = biased.biased_relay_continuous(W, 1.0, 0.0, 0.5, 100.0, terms=2001)
     assert 1 / f0 == pytest.approx(0.7332, abs=2e-4) and d0 == 0.5
-    f, _, duty = B.biased_relay_continuous(W, 1.0, 0.3, 0.5, 100.0, terms=2001)
+    f, _, duty = biased.biased_relay_continuous(W, 1.0, 0.3, 0.5, 100.0, terms=2001)
     dt, delay = 2e-4, 0.2
     n, nd = int(40 / dt), int(round(delay / dt))
     y, u = 0.0, np.zeros(n)

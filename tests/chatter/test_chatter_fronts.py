@@ -15,9 +15,7 @@ import numpy as np
 import pytest
 
 from udesmc import metrics
-from udesmc.chatter import fronts as fr
-from udesmc.chatter import fronts_analysis as FA
-from udesmc.chatter import plan
+from udesmc.chatter import fronts, fronts_analysis, plan
 from udesmc.chatter.fronts_report import claim_lines, verdict
 from udesmc.chatter.study import run_chatter
 from udesmc.errors import ConfigError
@@ -27,7 +25,7 @@ from udesmc.testbed.scenario import run_scenarios
 
 
 def P(x, y, status="stable"):
-    return FA.FrontPoint(x, y, status)
+    return fronts_analysis.FrontPoint(x, y, status)
 
 
 # ---------------------------------------------------------------- analysis on hand-made points
@@ -41,74 +39,83 @@ def test_pareto_keeps_the_points_no_other_beats_and_ignores_diverging_ones():
         P(4.0, 1.0, "chatters"),
     ]
     # 2 is beaten by 1 (and 4); 3 diverges; 1 and its duplicate 4 do not beat each other; 5 is the least chatter
-    assert FA.pareto_indices(pts) == [0, 1, 4, 5]
+    assert fronts_analysis.pareto_indices(pts) == [0, 1, 4, 5]
 
 
 def test_front_is_the_least_chatter_at_or_below_an_accuracy():
     pts = [P(1.0, 10.0), P(2.0, 5.0), P(3.0, 6.0, "chatters"), P(0.5, 1.0, "diverges")]
-    assert FA.front_value(pts, 0.9) == math.inf  # below the best non-diverging accuracy
-    assert FA.front_value(pts, 1.0) == 10.0
-    assert FA.front_value(pts, 2.5) == 5.0
-    assert FA.front_value(pts, 100.0) == 5.0  # constant beyond the last point
+    assert fronts_analysis.front_value(pts, 0.9) == math.inf  # below the best non-diverging accuracy
+    assert fronts_analysis.front_value(pts, 1.0) == 10.0
+    assert fronts_analysis.front_value(pts, 2.5) == 5.0
+    assert fronts_analysis.front_value(pts, 100.0) == 5.0  # constant beyond the last point
 
 
 def test_dominance_over_the_common_stable_range_with_a_tie_band():
     b = [P(1.0, 10.0), P(2.0, 8.0), P(4.0, 6.0)]
     below = [P(1.0, 9.0), P(2.0, 7.0), P(3.0, 4.0)]  # nowhere above b on [1, 3], below by > 5 % at 1
-    assert FA.dominates(below, b) is True and FA.dominates(b, below) is False
+    assert fronts_analysis.dominates(below, b) is True and fronts_analysis.dominates(b, below) is False
     equal = [P(1.0, 10.0), P(2.0, 8.0), P(4.0, 6.0)]
-    assert FA.dominates(equal, b, 0.05) is False and FA.dominates(b, equal, 0.05) is False
+    assert fronts_analysis.dominates(equal, b, 0.05) is False and fronts_analysis.dominates(b, equal, 0.05) is False
     crossing = [P(1.0, 12.0), P(2.0, 4.0)]  # above b at 1, below at 2
-    assert FA.dominates(crossing, b, 0.05) is False and FA.dominates(b, crossing, 0.05) is False
+    assert (
+        fronts_analysis.dominates(crossing, b, 0.05) is False and fronts_analysis.dominates(b, crossing, 0.05) is False
+    )
     # 3 % above at x = 1 and 40 % below from x = 2: dominance within a 5 % band, not without one
     nearly = [P(1.0, 10.3), P(2.0, 4.8)]
-    assert FA.dominates(nearly, b, 0.05) is True and FA.dominates(nearly, b, 0.0) is False
+    assert fronts_analysis.dominates(nearly, b, 0.05) is True and fronts_analysis.dominates(nearly, b, 0.0) is False
     # disjoint stable ranges: no verdict either way
     far = [P(10.0, 1.0), P(20.0, 0.5)]
-    assert FA.dominates(far, b) is None and FA.dominates(b, far) is None
+    assert fronts_analysis.dominates(far, b) is None and fronts_analysis.dominates(b, far) is None
 
 
 def test_an_absolute_floor_turns_small_differences_at_low_chatter_into_ties():
     """1.3 against 1.2 V/s is 8 % apart (beyond a 5 % band) but below a 1.3 V/s floor: a tie, not dominance."""
     a, b = [P(1.0, 1.2), P(2.0, 1.2)], [P(1.0, 1.3), P(2.0, 1.3)]
-    assert FA.dominates(a, b, 0.05) is True
-    assert FA.dominates(a, b, 0.05, floor=1.3) is False and FA.dominates(b, a, 0.05, floor=1.3) is False
-    assert FA.analyse_effect({"a": a, "b": b}, 0.05, 10.0, 1e3, floor=1.3)["ties"] == [["a", "b"]]
+    assert fronts_analysis.dominates(a, b, 0.05) is True
+    assert (
+        fronts_analysis.dominates(a, b, 0.05, floor=1.3) is False
+        and fronts_analysis.dominates(b, a, 0.05, floor=1.3) is False
+    )
+    assert fronts_analysis.analyse_effect({"a": a, "b": b}, 0.05, 10.0, 1e3, floor=1.3)["ties"] == [["a", "b"]]
     # a real chatter difference (100 against 10 V/s) is dominance with or without the floor
     c = [P(1.0, 100.0), P(2.0, 100.0)]
-    assert FA.dominates(a, c, 0.05, floor=1.3) is True
+    assert fronts_analysis.dominates(a, c, 0.05, floor=1.3) is True
 
 
 def test_disturbance_floor_is_the_tv_of_d_over_the_window():
     """d = 2 sin t over [2, 6] s: (2/4) (int_2^{3 pi/2} -cos t dt + int_{3 pi/2}^6 cos t dt) = 1.315 V/s."""
     cfg = apply_overrides(TestbedConfig(), ["run.t_final=6.0"])
     want = 0.5 * ((-math.sin(1.5 * math.pi) + math.sin(2.0)) + (math.sin(6.0) - math.sin(1.5 * math.pi)))
-    assert fr.disturbance_tv(cfg) == pytest.approx(want, rel=1e-6) == pytest.approx(1.315, abs=1e-3)
+    assert fronts.disturbance_tv(cfg) == pytest.approx(want, rel=1e-6) == pytest.approx(1.315, abs=1e-3)
 
 
 def test_dominance_range_is_set_by_stable_points_only():
     """A chattering point of B at an accuracy A's stable points do not reach leaves the range [1, 2]."""
     a = [P(1.0, 5.0), P(2.0, 4.0)]
     b = [P(0.1, 0.5, "chatters"), P(1.0, 6.0), P(2.0, 6.0)]
-    assert FA.stable_range(b) == (1.0, 2.0)
+    assert fronts_analysis.stable_range(b) == (1.0, 2.0)
     # B's chattering point lies below A's front on [1, 2] (F_B = 0.5 there): B dominates, by its front
-    assert FA.dominates(b, a) is True and FA.dominates(a, b) is False
+    assert fronts_analysis.dominates(b, a) is True and fronts_analysis.dominates(a, b) is False
     b_stable_only = [P(1.0, 6.0), P(2.0, 6.0)]
-    assert FA.dominates(a, b_stable_only) is True
+    assert fronts_analysis.dominates(a, b_stable_only) is True
 
 
 def test_summary_is_the_hypervolume_in_log_axes():
     ref = (1.0, 1000.0)
     # one point (0.01, 10): width log10(1/0.01) = 2 decades, height log10(1000/10) = 2 decades
-    assert FA.summary([P(0.01, 10.0)], *ref) == pytest.approx(4.0)
+    assert fronts_analysis.summary([P(0.01, 10.0)], *ref) == pytest.approx(4.0)
     # (0.01, 100) then (0.1, 10): 1 x 1 + 1 x 2 = 3; a diverging point and one beyond x_ref add nothing
     pts = [P(0.01, 100.0), P(0.1, 10.0), P(0.001, 1.0, "diverges"), P(2.0, 1.0)]
-    assert FA.summary(pts, *ref) == pytest.approx(3.0)
+    assert fronts_analysis.summary(pts, *ref) == pytest.approx(3.0)
     # chatter above the reference level adds nothing; no eligible point: no summary
-    assert FA.summary([P(0.01, 1e4)], *ref) == 0.0
-    assert FA.summary([P(0.01, 1.0, "diverges")], *ref) is None
+    assert fronts_analysis.summary([P(0.01, 1e4)], *ref) == 0.0
+    assert fronts_analysis.summary([P(0.01, 1.0, "diverges")], *ref) is None
     # better accuracy at equal chatter, or less chatter at equal accuracy, gives a larger summary
-    assert FA.summary([P(0.001, 10.0)], *ref) > FA.summary([P(0.01, 10.0)], *ref) > FA.summary([P(0.01, 20.0)], *ref)
+    assert (
+        fronts_analysis.summary([P(0.001, 10.0)], *ref)
+        > fronts_analysis.summary([P(0.01, 10.0)], *ref)
+        > fronts_analysis.summary([P(0.01, 20.0)], *ref)
+    )
 
 
 def test_analyse_effect_lists_dominance_ties_and_pairs_without_overlap():
@@ -119,7 +126,7 @@ def test_analyse_effect_lists_dominance_ties_and_pairs_without_overlap():
         "d": [P(50.0, 1.0)],
         "e": [P(1.0, 1.0, "diverges")],
     }
-    an = FA.analyse_effect(laws, 0.05, 100.0, 1e3)
+    an = fronts_analysis.analyse_effect(laws, 0.05, 100.0, 1e3)
     assert an["dominance"] == [["a", "b"], ["a", "c"]]
     assert an["ties"] == [["b", "c"]]
     assert ["a", "d"] in an["no_common_stable_range"] and ["a", "e"] in an["no_common_stable_range"]
@@ -161,7 +168,7 @@ def test_front_configs_equal_the_set_string_derivation_and_each_law_is_one_batch
     d = plan.load_chatter_definition()
     defn = plan.Definition.parse(d, quick)
     rule = metrics.StatusRule(**d["classify"])
-    jobs = fr.front_jobs(defn, {}, rule)
+    jobs = fronts.front_jobs(defn, {}, rule)
     extra = d["fronts"]["extra_effects"]
     t_final = [f"run.t_final={d['quick']['t_final']}"] if quick else []
     need = 5 if quick else 7
@@ -177,15 +184,15 @@ def test_front_configs_equal_the_set_string_derivation_and_each_law_is_one_batch
         ]
         for k in job.knobs:
             knob = [
-                f"controller.{key}={v!r}" if key in fr.PER_RUN_KNOBS else f"controller.options.{key}={v!r}"
+                f"controller.{key}={v!r}" if key in fronts.PER_RUN_KNOBS else f"controller.options.{key}={v!r}"
                 for key, v in k.items()
                 if key != "eps_factor"
             ]
             want = apply_overrides(
                 TestbedConfig(), [*d["base"]["set"], *eff, *t_final, *law_sets, *spec.get("set", []), *knob]
             )
-            assert fr.point_config(job.base, k) == want, (job.effect, job.law, k)
-        cfgs = fr.batch_configs(job, range(len(job.knobs)))
+            assert fronts.point_config(job.base, k) == want, (job.effect, job.law, k)
+        cfgs = fronts.batch_configs(job, range(len(job.knobs)))
         assert len(cfgs) == len(job.knobs)
         if job.mode == "sweep":  # one config: the sweep class with the list option
             key = next(iter(job.knobs[0]))
@@ -210,20 +217,20 @@ def test_sweep_batch_equals_the_built_in_law_run_alone_at_each_value(law, key, v
             f"controller.law={law}",
         ],
     )
-    job = fr.FrontJob("x", law, base, tuple({key: v} for v in values), "sweep", "r", metrics.StatusRule())
-    batch = run_scenarios(fr.batch_configs(job, range(len(values)))).trajectory
+    job = fronts.FrontJob("x", law, base, tuple({key: v} for v in values), "sweep", "r", metrics.StatusRule())
+    batch = run_scenarios(fronts.batch_configs(job, range(len(values)))).trajectory
     for i, v in enumerate(values):
-        alone = run_scenarios([fr.point_config(base, {key: v})]).trajectory
+        alone = run_scenarios([fronts.point_config(base, {key: v})]).trajectory
         np.testing.assert_allclose(batch.u[i], alone.u[0], rtol=1e-12, atol=1e-12)
 
 
 def test_bad_plugin_spec_or_effect_name_is_one_clear_config_error():
     with pytest.raises(ConfigError, match="--controller = 'sat' is not allowed"):
-        fr.check_plugins(["sat"])
+        fronts.check_plugins(["sat"])
     d = copy.deepcopy(plan.load_chatter_definition())
     d["fronts"]["effects"] = ["ideal", "nonsense"]
     with pytest.raises(ConfigError, match="fronts.effects: 'nonsense'"):
-        fr.front_effects(plan.Definition.parse(d, True))
+        fronts.front_effects(plan.Definition.parse(d, True))
 
 
 # ---------------------------------------------------------------- one small run
@@ -286,7 +293,7 @@ def test_fronts_json_layout_points_pareto_summary_dominance(small_fronts):
         for L in e["laws"].values():
             assert {"points", "pareto", "summary"} <= set(L)
             for p in L["points"]:
-                assert set(fr.POINT_KEYS) <= set(p)
+                assert set(fronts.POINT_KEYS) <= set(p)
                 assert p["status"] in ("stable", "chatters", "diverges")
             assert all(0 <= i < len(L["points"]) and L["points"][i]["status"] != "diverges" for i in L["pareto"])
         assert [p["knobs"] for p in e["laws"]["sign"]["points"]] == [{"rho": 0.5}, {"rho": 3.0}, {"rho": 5.0}]

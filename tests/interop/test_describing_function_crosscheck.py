@@ -26,8 +26,7 @@ import control
 import numpy as np
 import pytest
 
-from udesmc.chatter import plan
-from udesmc.chatter import prediction as P
+from udesmc.chatter import plan, prediction
 from udesmc.rig import analytic
 from udesmc.testbed import config as cfgmod
 from udesmc.testbed.scenario import design, resolved_eps, true_parameters
@@ -83,8 +82,10 @@ def _sec5_cases(d):
     out = []
     for lag, delay in pl["cases"]:
         loop_delay = round(delay / h) * h + h / 2  # the study's loop delay model: delay + h/2 (ZOH)
-        W = P.sliding_loop_response(SEC5_A + SEC5_DA, SEC5_B + SEC5_DB, SEC5_S, SEC5_A, SEC5_B, k, lag, loop_delay)
-        phi = pl["sat_fraction"] * P.critical_boundary_layer(W, c)
+        W = prediction.sliding_loop_response(
+            SEC5_A + SEC5_DA, SEC5_B + SEC5_DB, SEC5_S, SEC5_A, SEC5_B, k, lag, loop_delay
+        )
+        phi = pl["sat_fraction"] * prediction.critical_boundary_layer(W, c)
         out.append(
             _case(
                 f"sec5_linear/lag={lag * 1e3:g}ms,delay={delay * 1e3:g}ms",
@@ -113,8 +114,8 @@ def _rig_critical_eps(cfg, f_min_hz):
     des, _, Az, bz = _rig_models(cfg)
     h = cfg.controller.sample_time
     n = cfg.plant.computation_delay_samples + int(round(cfg.plant.actuator_delay / h))
-    Wd = P.sampled_loop_response(Az, bz, des.s, des.A, des.B, cfg.controller.k, h, n)
-    _, star = P.sampled_critical_boundary_layer(Wd, cfg.controller.rho, 2 * math.pi * f_min_hz * h)
+    Wd = prediction.sampled_loop_response(Az, bz, des.s, des.A, des.B, cfg.controller.k, h, n)
+    _, star = prediction.sampled_critical_boundary_layer(Wd, cfg.controller.rho, 2 * math.pi * f_min_hz * h)
     return None if star is None else star * des.sb
 
 
@@ -123,7 +124,7 @@ def _rig_case(name, cfg, f_min_hz):
     h, k = cfg.controller.sample_time, cfg.controller.k
     delay = (cfg.plant.computation_delay_samples + 0.5) * h + cfg.plant.actuator_delay
     lag = true.armature_inductance / true.armature_resistance if cfg.plant.inductance else 0.0
-    W = P.sliding_loop_response(Az, bz, des.s, des.A, des.B, k, lag, delay)
+    W = prediction.sliding_loop_response(Az, bz, des.s, des.A, des.B, k, lag, delay)
     K = _loop_gain(des.s, des.A, des.B, k)
     plant = analytic.state_space(true)  # theta-alpha coordinates; sigma = s T x, u_eq = K T x
     return _case(
@@ -169,7 +170,7 @@ def _cases():
     d = plan.load_chatter_definition()
     cases = _sec5_cases(d) + _rig_prediction_cases(d) + _catalogue_cases(d)
     for case in cases:
-        case["ours"] = P.harmonic_balance_sat(case["W"], case["c"], case["phi"], *case["w_range"])
+        case["ours"] = prediction.harmonic_balance_sat(case["W"], case["c"], case["phi"], *case["w_range"])
     return {case["name"]: case for case in cases}
 
 
@@ -269,5 +270,5 @@ def test_the_critical_boundary_layer_is_c_over_python_controls_gain_margin(name)
     the minimum gain margin then lies, so the check is made on the Sec. 5 loops only.)"""
     case = _cases()[name]
     gm, _, _, w_pc, _, _ = control.stability_margins(_python_control_loop(case))
-    assert case["c"] / gm == pytest.approx(P.critical_boundary_layer(case["W"], case["c"]), rel=1e-6)
-    assert w_pc == pytest.approx(P.phase_crossover(case["W"]), rel=1e-6)
+    assert case["c"] / gm == pytest.approx(prediction.critical_boundary_layer(case["W"], case["c"]), rel=1e-6)
+    assert w_pc == pytest.approx(prediction.phase_crossover(case["W"]), rel=1e-6)
