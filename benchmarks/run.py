@@ -101,8 +101,7 @@ from udesmc.plants import UncertainLinearPlant
 from udesmc.reports import package_versions
 from udesmc.scale.montecarlo import FACTORS, sample_factors
 from udesmc.signals import Disturbance, DisturbanceBank
-from udesmc.simulation import kernel as SK
-from udesmc.simulation import simulate_linear
+from udesmc.simulation import kernel, simulate_linear
 from udesmc.simulation.rig import simulate_rig
 from udesmc.testbed.config import TestbedConfig, apply_overrides
 from udesmc.testbed.scenario import build, run_metrics
@@ -194,8 +193,8 @@ def _plant_only_timer(plant, steps):
 
 def _plant_steps(state, steps, x, u, d):
     for _ in range(steps):
-        SK.read(state, x)
-        SK.advance(state, u, d)
+        kernel.read(state, x)
+        kernel.advance(state, u, d)
 
 
 def bench_single(repeats):
@@ -214,7 +213,7 @@ def bench_single(repeats):
             plant, ctrl, sens, dist, t_final, nominal=des.nominal, reference_model=parts.reference_model
         )
 
-    compiled = SK.compiled_body(plant, sens, parts.reference_model, ctrl)
+    compiled = kernel.compiled_body(plant, sens, parts.reference_model, ctrl)
     loop()  # compiles or loads the compiled loop, outside the timings
     plant_only = _plant_only_timer(plant, K)
     plant_only()
@@ -440,9 +439,6 @@ def bench_scaling(out_png, sizes=SCALING_N, t_final=SCALING_T):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from udesmc.scale.montecarlo import FACTORS as F
-    from udesmc.scale.montecarlo import sample_factors as sf
-
     cores = os.cpu_count() or 1
     _, _, raw = _raw_timer()
     base = apply_overrides(TestbedConfig(), [f"run.t_final={t_final}"])
@@ -450,8 +446,8 @@ def bench_scaling(out_png, sizes=SCALING_N, t_final=SCALING_T):
     rows = []
     for n in sizes:
         cfgs = [
-            apply_overrides(base, [f"plant.uncertainty.{k}={float(v)!r}" for k, v in zip(F, f, strict=True)])
-            for f in sf(n, seed=0)
+            apply_overrides(base, [f"plant.uncertainty.{k}={float(v)!r}" for k, v in zip(FACTORS, f, strict=True)])
+            for f in sample_factors(n, seed=0)
         ]
         row = {"n": n, "plant_steps": n * K}
         for engine in ("loop", "batch", "rollout"):
