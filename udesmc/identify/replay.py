@@ -318,9 +318,9 @@ class MujocoReplay:
         return res, tb.TimeSeries(measured.times, simulated, measured.signal_mapping), measured
 
     # ------------------------------------------------------------- evaluate
-    def residuals(self, x) -> np.ndarray:
-        """Residuals of the decision vector(s) ``x``: (n,) -> (R,), (n, m) columns -> (R, m); one rollout batch."""
-        res, _, _ = self.toolbox.model_residual(
+    def _model_residual(self, x):
+        """Run every window at the decision vector(s) ``x`` in one rollout batch (``mujoco.sysid.model_residual``)."""
+        return self.toolbox.model_residual(
             self.full(x),
             self.params,
             self._build,
@@ -330,6 +330,10 @@ class MujocoReplay:
             n_threads=self.threads,
             resample_true=False,
         )
+
+    def residuals(self, x) -> np.ndarray:
+        """Residuals of the decision vector(s) ``x``: (n,) -> (R,), (n, m) columns -> (R, m); one rollout batch."""
+        res, _, _ = self._model_residual(x)
         return res
 
     def residual_fn(self, x, params):
@@ -341,16 +345,7 @@ class MujocoReplay:
 
         ``x`` of the keys alone: every window from its measured start.
         """
-        _, predicted, _ = self.toolbox.model_residual(
-            self.full(x),
-            self.params,
-            self._build,
-            self.trajectories,
-            modify_residual=self._residual,
-            custom_rollout=self._rollout,
-            n_threads=self.threads,
-            resample_true=False,
-        )
+        _, predicted, _ = self._model_residual(x)
         return np.stack([p.data for p in predicted])
 
     def measured(self) -> np.ndarray:
