@@ -15,7 +15,8 @@ Two things the toolbox's defaults would get wrong for this rig, done through its
   window from the measured state and then shift the response, which is not what a delayed
   input does). The actuator reads its command from a history buffer of ``nsample`` steps
   (sized for the delay's upper bound, so every candidate has the same state layout) with
-  linear interpolation (``interp="linear"``: a fractional delay is continuous in the fit);
+  cubic interpolation (``interp="cubic"``: a fractional delay is smooth in the fit, without the kink
+  linear interpolation has at every physics step; docs/identification.md);
   every window's initial state holds the measured voltage of the steps before it in that
   buffer (``mj_initCtrlHistory``);
 * **the record's offsets and drifts** (``record.theta_offset``, ``record.theta_drift``, ...):
@@ -46,7 +47,7 @@ from udesmc.testbed import config as cfgmod
 from udesmc.testbed.scenario import model_options
 
 __all__ = [
-    "LINEAR_INTERPOLATION",
+    "CUBIC_INTERPOLATION",
     "MAX_REPLAY_TIMESTEP",
     "MODEL_CACHE",
     "STARTS",
@@ -61,8 +62,8 @@ __all__ = [
 #: step map to about 1e-10, docs/rig-parameters.md): a finer plant.timestep is coarsened to it
 MAX_REPLAY_TIMESTEP = 5e-4
 _FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
-#: the actuator attribute ``interp`` for linear interpolation of the history (0 zoh, 1 linear, 2 cubic)
-LINEAR_INTERPOLATION = 2
+#: the actuator attribute ``interp`` for cubic interpolation of the history (0 zoh, 1 linear, 2 cubic)
+CUBIC_INTERPOLATION = 2
 #: the fitted correction of each window's initial state (theta, alpha in rad, theta', alpha' in rad/s):
 #: its scale in the decision vector (about the error of a measured start) and its bound
 START_SCALES = (1e-3, 1e-3, 0.03, 0.03)
@@ -211,7 +212,7 @@ class MujocoReplay:
             motor = spec.actuator("motor")
             motor.nsample = self.nsample
             motor.delay = config.plant.actuator_delay
-            motor.interp = LINEAR_INTERPOLATION
+            motor.interp = CUBIC_INTERPOLATION
         model = spec.compile()
         model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
         return model

@@ -142,7 +142,7 @@ def _replay(result) -> dict:
         "integrator": plant.integrator,
         "friction": plant.friction,
         "input": "the measured voltage held over each sample (zero-order hold)",
-        "delay": "MuJoCo actuator delay, history buffer with linear interpolation"
+        "delay": "MuJoCo actuator delay, history buffer with cubic interpolation"
         if plant.engine == "mujoco"
         else "none (analytic engine)",
     }

@@ -213,7 +213,7 @@ class RunConfig:
 
     t_final : s (default 10: several disturbance periods and the reference settling).
     record_rate_hz : rate of the recorded time series, Hz (default 1000: a tenth of the
-        10 kHz loop keeps a 10 s run.rrd near 2 MB and quick to load; 0 records every
+        10 kHz loop keeps a 10 s run.rrd near 3.4 MB and quick to load; 0 records every
         sample). Samples are taken, not filtered: chatter above half this rate aliases
         (``udesmc run`` prints a hint).
     scene_rate_hz : rate of the recorded 3D scene, Hz (default 60, a screen's frame rate).
