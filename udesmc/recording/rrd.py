@@ -137,14 +137,17 @@ def encode_recording(
         sink.writer_opened()
     loggers = [RunLogger(rec, run) for run in checked]
     hidden = {run.name: lg.decide_hidden(run.series) for run, lg in zip(checked, loggers, strict=True)}
+    # the samples first: Rerun encodes them in its own thread while this one logs the static parts and
+    # the blueprint (the order of a recording's messages does not change what the viewer shows)
+    for run, lg in zip(checked, loggers, strict=True):
+        lg.send(run.run.sample_offset, run.time, run.series, run.theta, run.alpha)
+    for lg in loggers:
+        lg.start(lg.text())
     blueprint, _ = build_blueprint(
         checked, hidden, {run.name: lg.extra_series() for run, lg in zip(checked, loggers, strict=True)}
     )
     rec.send_blueprint(blueprint, make_active=True, make_default=True)
     rec.send_recording_name(", ".join(run.name for run in checked))
-    for run, lg in zip(checked, loggers, strict=True):
-        lg.start(lg.text())
-        lg.send(run.run.sample_offset, run.time, run.series, run.theta, run.alpha)
     deadline = ENCODE_DEADLINE_S + ENCODE_S_PER_VALUE * _logged_values(checked)
 
     def finish():
