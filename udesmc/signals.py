@@ -112,20 +112,7 @@ class DisturbanceBank:
         """Values v_i(t): shape (N,) for a scalar t, (N, M) for times of shape (M,)."""
         t = np.asarray(t, dtype=float)
         scalar = t.ndim == 0
-        tt = t.reshape(1, -1)
-        arg = self.omega[:, None] * tt + self.phase[:, None]
-        out = np.zeros(arg.shape)
-        for kind, mask in self._masks.items():
-            if kind == "sinusoidal":
-                out[mask] = np.sin(arg[mask])
-            elif kind == "sawtooth":
-                cyc = arg[mask] / (2.0 * np.pi)
-                out[mask] = 2.0 * (cyc - np.floor(cyc)) - 1.0
-            elif kind == "triangular":
-                out[mask] = (2.0 / np.pi) * np.arcsin(np.sin(arg[mask]))
-            elif kind == "constant":
-                out[mask] = 1.0
-        out *= self.amplitude[:, None]
+        out = self._values(self.omega[:, None] * t.reshape(1, -1) + self.phase[:, None])
         return out[:, 0] if scalar else out
 
     def each(self, times) -> np.ndarray:
@@ -135,7 +122,10 @@ class DisturbanceBank:
         by element).
         """
         times = np.asarray(times, dtype=float)
-        arg = self.omega[:, None] * times + self.phase[:, None]
+        return self._values(self.omega[:, None] * times + self.phase[:, None])
+
+    def _values(self, arg: np.ndarray) -> np.ndarray:
+        """Return amplitude_i x waveform_i(arg): ``arg`` (N, M) is omega_i t + phase_i."""
         out = np.zeros(arg.shape)
         for kind, mask in self._masks.items():
             if kind == "sinusoidal":

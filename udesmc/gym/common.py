@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import os
 from collections.abc import Mapping
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -28,10 +29,12 @@ __all__ = [
     "SECTIONS",
     "VOLTAGE_BOUND",
     "WARNING_STRIDE",
+    "EnvSettings",
     "RenderUnavailable",
     "check_reset_options",
     "control_period",
     "env_config",
+    "env_settings",
     "episode_config",
     "initial_state",
     "noise_seed",
@@ -82,6 +85,27 @@ def env_config(config, control_rate_hz, tables: Mapping, flags: Mapping) -> cfgm
         if not isinstance(flag, bool):
             raise errors.ConfigError(f"{name} = {flag!r} is not allowed; allowed: True, False")
     return config
+
+
+class EnvSettings(NamedTuple):
+    """What an env derives from its arguments (:func:`env_settings`)."""
+
+    config: cfgmod.TestbedConfig
+    sample_time: float  # s, one env step
+    substeps: int  # physics steps per env step
+    steps: int  # env steps of an episode (run.t_final)
+    du_weight: float  # rad^2/V^2, the weight of (du)^2 in the reward
+
+
+def env_settings(config, control_rate_hz, tables: Mapping, flags: Mapping, du_weight) -> EnvSettings:
+    """Return the config (:func:`env_config`), the step, its physics steps, the episode's steps and du_weight."""
+    config = env_config(config, control_rate_hz, tables, flags)
+    sample_time = config.controller.sample_time
+    substeps = errors.integer_multiple("controller.sample_time", sample_time, config.plant.timestep, "plant.timestep")
+    steps = int(round(config.run.t_final / sample_time))
+    return EnvSettings(
+        config, sample_time, substeps, steps, float(errors.positive("du_weight", du_weight, allow_zero=True))
+    )
 
 
 def control_period(rate_hz, timestep: float) -> float:

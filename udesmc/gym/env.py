@@ -140,24 +140,20 @@ class RotaryFlexibleJointEnv(gymnasium.Env):
             plant=plant, sensors=sensors, controller=controller, reference=reference, disturbance=disturbance, run=run
         )
         flags = dict(uncertainty=uncertainty, random_reference=random_reference, observe_reference=observe_reference)
-        config = common.env_config(config, control_rate_hz, tables, flags)
         if render_mode is not None:
             errors.choice("render_mode", render_mode, self.metadata["render_modes"])
         for name, size in (("width", width), ("height", height)):
             if not isinstance(size, int) or isinstance(size, bool) or size < 1:
                 raise errors.ConfigError(f"{name} = {size!r} is not allowed; allowed: an integer >= 1")
-        self.config = config
-        self.sample_time = config.controller.sample_time
-        self.substeps = errors.integer_multiple(
-            "controller.sample_time", self.sample_time, config.plant.timestep, "plant.timestep"
+        config, self.sample_time, self.substeps, self.steps, self.du_weight = common.env_settings(
+            config, control_rate_hz, tables, flags, du_weight
         )
-        self.steps = int(round(config.run.t_final / self.sample_time))
+        self.config = config
         self.uncertainty, self.random_reference, self.observe_reference = (
             uncertainty,
             random_reference,
             observe_reference,
         )
-        self.du_weight = float(errors.positive("du_weight", du_weight, allow_zero=True))
         self.render_mode, self.width, self.height = render_mode, width, height
         self.metadata = {**self.metadata, "render_fps": 1.0 / self.sample_time}
         self.action_space = spaces.Box(-VOLTAGE_BOUND, VOLTAGE_BOUND, shape=(1,), dtype=np.float64)

@@ -100,19 +100,16 @@ class RotaryFlexibleJointVectorEnv(gymnasium.vector.VectorEnv):
             plant=plant, sensors=sensors, controller=controller, reference=reference, disturbance=disturbance, run=run
         )
         flags = dict(uncertainty=uncertainty, random_reference=random_reference, observe_reference=observe_reference)
-        self.config = config = common.env_config(config, control_rate_hz, tables, flags)
-        self.num_envs = N = int(num_envs)
-        self.sample_time = config.controller.sample_time
-        self.substeps = errors.integer_multiple(
-            "controller.sample_time", self.sample_time, config.plant.timestep, "plant.timestep"
+        config, self.sample_time, self.substeps, self.steps, self.du_weight = common.env_settings(
+            config, control_rate_hz, tables, flags, du_weight
         )
-        self.steps = int(round(config.run.t_final / self.sample_time))
+        self.config = config
+        self.num_envs = N = int(num_envs)
         self.uncertainty, self.random_reference, self.observe_reference = (
             uncertainty,
             random_reference,
             observe_reference,
         )
-        self.du_weight = float(errors.positive("du_weight", du_weight, allow_zero=True))
         self.render_mode = None
         self.metadata = {**self.metadata, "render_fps": 1.0 / self.sample_time}
         self.single_action_space = spaces.Box(-VOLTAGE_BOUND, VOLTAGE_BOUND, shape=(1,), dtype=np.float64)

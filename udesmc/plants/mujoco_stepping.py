@@ -49,6 +49,14 @@ class Layout:
         self.tpv = np.asarray(torque_per_volt, dtype=float)
 
 
+def _reset_row(m, d, layout: Layout, x0_row: np.ndarray) -> None:
+    """Reset one plant to ``x0_row`` [theta, alpha, theta', alpha']: mj_resetData, the state, mj_forward."""
+    mujoco.mj_resetData(m, d)
+    d.qpos[layout.iq : layout.iq + 2] = x0_row[:2]
+    d.qvel[layout.iv : layout.iv + 2] = x0_row[2:]
+    mujoco.mj_forward(m, d)
+
+
 def _warnings_each(warning_counts) -> np.ndarray:
     """(N,) total warnings per simulation from a sequence of (nwarning,) counts."""
     return np.array([int(np.sum(c)) for c in warning_counts], dtype=np.int64)
@@ -70,13 +78,8 @@ class LoopEngine:
 
     def reset(self, x0: np.ndarray, ids) -> None:
         """Reset the plants ``ids`` to their rows of ``x0`` (N, 4): mj_resetData, the state, mj_forward."""
-        lay = self.layout
         for i in ids:
-            m, d = self.models[i], self.datas[i]
-            mujoco.mj_resetData(m, d)
-            d.qpos[lay.iq : lay.iq + 2] = x0[i, :2]
-            d.qvel[lay.iv : lay.iv + 2] = x0[i, 2:]
-            mujoco.mj_forward(m, d)
+            _reset_row(self.models[i], self.datas[i], self.layout, x0[i])
 
     def state(self, out: np.ndarray) -> np.ndarray:
         """Write [theta, alpha, theta', alpha'] of every plant into ``out`` (N, 4) and return it."""
@@ -220,13 +223,9 @@ class RolloutEngine:
 
     def reset(self, x0: np.ndarray, ids) -> None:
         """Reset the plants ``ids`` to their rows of ``x0`` (N, 4): mj_resetData, the state, mj_forward."""
-        lay = self.layout
         for i in ids:
             m, d = self.models[i], self.datas[i]
-            mujoco.mj_resetData(m, d)
-            d.qpos[lay.iq : lay.iq + 2] = x0[i, :2]
-            d.qvel[lay.iv : lay.iv + 2] = x0[i, 2:]
-            mujoco.mj_forward(m, d)
+            _reset_row(m, d, self.layout, x0[i])
             mujoco.mj_getState(m, d, self._full[i], _FULL_STATE)
 
     def state(self, out: np.ndarray) -> np.ndarray:
