@@ -86,6 +86,29 @@ def pytest_unconfigure(config):
     _warming.clear()
 
 
+#: relative tolerance of two runs of one scenario that must agree: the compiled loop against the numpy path
+TRAJECTORY_RTOL = 1e-12
+
+
+def _assert_same_trajectory(a, b):
+    """Trajectory ``b`` equals ``a`` within TRAJECTORY_RTOL: state, command, disturbance, every signal and extra."""
+    import numpy as np
+
+    for name in ("x", "u", "disturbance"):
+        np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=TRAJECTORY_RTOL, atol=1e-300, err_msg=name)
+    assert a.signals.keys() == b.signals.keys() and a.extra.keys() == b.extra.keys()
+    for name in a.signals:
+        np.testing.assert_allclose(b.signals[name], a.signals[name], rtol=TRAJECTORY_RTOL, atol=1e-300, err_msg=name)
+    for name in a.extra:
+        np.testing.assert_allclose(b.extra[name], a.extra[name], rtol=TRAJECTORY_RTOL, atol=1e-300, err_msg=name)
+
+
+@pytest.fixture
+def assert_same_trajectory():
+    """The check that two trajectories of one scenario agree (:func:`_assert_same_trajectory`)."""
+    return _assert_same_trajectory
+
+
 def _file(item) -> str:
     return item.nodeid.split("::")[0]
 

@@ -46,16 +46,6 @@ def wait_for_the_compiled_path(monkeypatch):
 TOL = 1e-12
 
 
-def _assert_same(a, b):
-    for name in ("x", "u", "disturbance"):
-        np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=TOL, atol=1e-300, err_msg=name)
-    assert a.signals.keys() == b.signals.keys() and a.extra.keys() == b.extra.keys()
-    for name in a.signals:
-        np.testing.assert_allclose(b.signals[name], a.signals[name], rtol=TOL, atol=1e-300, err_msg=name)
-    for name in a.extra:
-        np.testing.assert_allclose(b.extra[name], a.extra[name], rtol=TOL, atol=1e-300, err_msg=name)
-
-
 def _samples(configs):
     cfg = configs[0]
     return int(round(cfg.run.t_final / cfg.controller.sample_time)) + 1
@@ -104,12 +94,12 @@ CASES = {
 
 
 @pytest.mark.parametrize("case", CASES, ids=list(CASES))
-def test_compiled_loop_equals_the_numpy_path(case):
+def test_compiled_loop_equals_the_numpy_path(case, assert_same_trajectory):
     a, b = _both([apply_overrides(Config(), SHORT + CASES[case])])
-    _assert_same(a, b)
+    assert_same_trajectory(a, b)
 
 
-def test_compiled_loop_equals_the_numpy_path_for_a_batch_with_per_run_values():
+def test_compiled_loop_equals_the_numpy_path_for_a_batch_with_per_run_values(assert_same_trajectory):
     """Per-run k, tau and policy make one product matrix per element (the stacked product)."""
     base = apply_overrides(Config(), SHORT)
     cfgs = [
@@ -130,11 +120,11 @@ def test_compiled_loop_equals_the_numpy_path_for_a_batch_with_per_run_values():
         ]
     ]
     assert build(cfgs).controller.engine.smc._M.shape[0] == 3
-    _assert_same(*_both(cfgs))
+    assert_same_trajectory(*_both(cfgs))
 
 
 @pytest.mark.parametrize("reading", SAT_READINGS)
-def test_compiled_loop_equals_the_numpy_path_for_every_sat_reading(reading):
+def test_compiled_loop_equals_the_numpy_path_for_every_sat_reading(reading, assert_same_trajectory):
     cfg = apply_overrides(Config(), SHORT)
     parts = build([cfg])
     d = parts.design
@@ -157,7 +147,7 @@ def test_compiled_loop_equals_the_numpy_path_for_every_sat_reading(reading):
     before = kernel.runs()[0]
     b = run()
     assert kernel.runs()[0] - before == 2 * _samples([cfg]), "closed_loop did not run the compiled body"
-    _assert_same(a, b)
+    assert_same_trajectory(a, b)
 
 
 def test_a_component_without_kernel_takes_the_numpy_path():
@@ -172,7 +162,7 @@ def test_a_component_without_kernel_takes_the_numpy_path():
     assert ctrl.kernel() is None  # rho(x, t) is Python code
 
 
-def test_the_loop_falls_back_to_the_numpy_path_when_numba_is_switched_off(monkeypatch):
+def test_the_loop_falls_back_to_the_numpy_path_when_numba_is_switched_off(monkeypatch, assert_same_trajectory):
     cfg = apply_overrides(Config(), SHORT)
     compiled = run_scenarios([cfg]).trajectory
     monkeypatch.setenv(jit.ENV_SWITCH, "0")
@@ -180,7 +170,7 @@ def test_the_loop_falls_back_to_the_numpy_path_when_numba_is_switched_off(monkey
     parts = build([cfg])
     assert kernel.compiled_body(parts.plant, parts.sensors, parts.reference_model, parts.controller) is None
     before = kernel.runs()[0]
-    _assert_same(compiled, run_scenarios([cfg]).trajectory)
+    assert_same_trajectory(compiled, run_scenarios([cfg]).trajectory)
     assert kernel.runs()[0] == before, "the compiled body ran with numba switched off"
 
 
@@ -308,7 +298,7 @@ def test_first_use_waits_while_another_process_holds_the_compile_lock():
     assert blocked and entered.is_set()
 
 
-def test_a_first_run_takes_the_numpy_path_while_another_process_compiles(monkeypatch):
+def test_a_first_run_takes_the_numpy_path_while_another_process_compiles(monkeypatch, assert_same_trajectory):
     """A process's first compiled run does not wait for another process's compilation: while the
     compile lock is held elsewhere, claim() gives None and the run takes the numpy path, with the
     numbers of the numpy path; once the lock is free, the compiled path is taken again."""
@@ -334,7 +324,7 @@ def test_a_first_run_takes_the_numpy_path_while_another_process_compiles(monkeyp
             fcntl.flock(other, fcntl.LOCK_UN)
     with jit.disabled():
         numpy_path = run_scenarios(configs).trajectory
-    _assert_same(numpy_path, meanwhile)
+    assert_same_trajectory(numpy_path, meanwhile)
     claimed = body.claim()
     assert claimed is body
     claimed._claim.close()

@@ -27,7 +27,6 @@ from udesmc.simulation.loop import closed_loop
 from udesmc.testbed import scenario
 from udesmc.testbed.config import TestbedConfig, apply_overrides
 
-TOL = 1e-12
 RIG_PLANTS = [name for name, entry in PLANTS.items() if entry.design_model == "rig"]
 SEC5_PLANTS = [name for name, entry in PLANTS.items() if entry.design_model == "sec5"]
 CONTROLLERS = tuple(registry.BUILTIN)
@@ -102,18 +101,10 @@ def _sec5_run(plant_name: str, law: str):
     return run
 
 
-def _same(a, b):
-    for name in ("x", "u", "disturbance"):
-        np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=TOL, atol=1e-300, err_msg=name)
-    assert a.signals.keys() == b.signals.keys() and a.extra.keys() == b.extra.keys()
-    for name in a.signals:
-        np.testing.assert_allclose(b.signals[name], a.signals[name], rtol=TOL, atol=1e-300, err_msg=name)
-    for name in a.extra:
-        np.testing.assert_allclose(b.extra[name], a.extra[name], rtol=TOL, atol=1e-300, err_msg=name)
-
-
 @pytest.mark.parametrize("plant, law", PAIRS, ids=[f"{p}-{c}" for p, c in PAIRS])
-def test_every_registered_plant_and_controller_run_the_same_on_the_compiled_loop_and_numpy(plant, law):
+def test_every_registered_plant_and_controller_run_the_same_on_the_compiled_loop_and_numpy(
+    plant, law, assert_same_trajectory
+):
     """The pair runs; where the registry says the compiled loop has the pair (a plant with ``compiled`` and
     a law of the sliding-mode family) it takes that path, and it equals the numpy path."""
     if PLANTS[plant].design_model == "rig":
@@ -141,4 +132,4 @@ def test_every_registered_plant_and_controller_run_the_same_on_the_compiled_loop
         ran = kernel.runs()[0] - before
         assert (ran > 0) == expected, f"the compiled body ran {ran} half-samples; the registry expects {expected}"
     assert np.all(np.isfinite(numpy_path.x))
-    _same(numpy_path, other)
+    assert_same_trajectory(numpy_path, other)
