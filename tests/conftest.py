@@ -5,23 +5,24 @@ The suite runs on every core with pytest-xdist (``-n auto --dist loadgroup`` in 
 ``-n 0`` runs it in one process). Each test joins a group that one worker runs: the tests of one file
 together, so that a module's fixtures are made once, and every test of the shared quick chatter study
 (``tests/chatter/conftest.py``) in one group, so that the study runs once; the tests of the files in
-``PER_TEST_GROUPS`` each in a group of its own.
+``PER_TEST_GROUPS`` each in a group of its own. xdist hands out the groups in collection order, and the
+quick chatter study (the longest group) comes first.
 
-``pytest -q`` leaves out the tests marked ``slow`` (pyproject.toml's addopts); ``pytest -m claims`` runs
-every README claim, the slow full runs included.
+Markers (pyproject.toml): ``pytest -q`` leaves out ``slow`` (the claims that need a command's full run),
+``notebook`` and ``compiled``; ``pytest -m claims`` runs every README claim, the slow full runs included;
+``pytest -m compiled`` the tests of the compiled (numba) path, which `.ci/run` runs after the default run.
 
-A background process compiles (or loads) the compiled loop from the session's start
-(``pytest_configure``); on a cold numba cache (about 18 s) the runs that start meanwhile take the
-numpy path, with the same numbers (``udesmc.jit.claim_first_use``), except in the tests of the
-compiled path, which wait for it.
-
-Order (xdist hands out the groups in this order): the quick chatter study first (the longest group),
-then the files that never run the rig's compiled loop (the Sec. 5 plant, predictions, metrics,
-docs), then the rest.
+The compiled path. Outside the tests marked ``compiled``, every run of the session (and of the commands it
+starts as child processes) takes the numpy path: ``UDESMC_JIT=0`` unless the shell sets it. The two paths give
+the same numbers (what the ``compiled`` tests show, counting the compiled body's calls), and on a cold numba
+cache each compiled variant of the loop costs 20-40 CPU-s of compilation against the 10 % that it saves the
+default run's simulations. A test marked ``compiled`` runs with the compiled path on (``UDESMC_JIT=1``) and
+waits for another process's compilation rather than taking the numpy path meanwhile (``UDESMC_JIT_WAIT=1``);
+it is skipped where numba is not installed.
 """
 
-import subprocess
-import sys
+import importlib.util
+import os
 
 from udesmc import runtime
 
@@ -31,59 +32,32 @@ import pytest  # noqa: E402
 
 from udesmc import jit  # noqa: E402
 
+os.environ.setdefault(jit.ENV_SWITCH, "0")  # the session's runs take the numpy path (see the module's docstring)
+
 #: the group of the tests that use the session's quick chatter study
 QUICK_STUDY_GROUP = "quick_study"
-#: files whose tests do not run the compiled rig loop (only the order depends on this list)
-WITHOUT_COMPILED_LOOP = (
-    "tests/test_section5.py",
-    "tests/test_section5_scaling.py",
-    "tests/test_sat_readings.py",
-    "tests/test_control.py",
-    "tests/test_plant_linear.py",
-    "tests/test_metrics.py",
-    "tests/chatter/test_chatter_prediction.py",
-    "tests/chatter/test_chatter_biased.py",
-    "tests/chatter/test_chatter_cycle_rule.py",
-    "tests/interop/test_describing_function_crosscheck.py",
-    "tests/interop/test_state_space.py",
-    "tests/test_docs_links.py",
-)
-
 
 #: files whose tests share no fixture and mostly wait on a process of their own: one group per test, so that
 #: xdist spreads them over the workers instead of running them one after the other
 PER_TEST_GROUPS = ("tests/test_output_faults.py",)
 
-#: the compiled loop's warm-up, started with the session (see pytest_configure)
-_WARM_UP = (
-    "from udesmc.scale.montecarlo import warm_up; from udesmc.testbed.config import TestbedConfig; "
-    "warm_up(TestbedConfig())"
-)
-_warming: list = []
-
 
 def pytest_configure(config):
-    """MuJoCo's log off in every test process. In the session's main process (not in an xdist
-    worker): compile or load the compiled loop in a background process from the start, so that
-    on a cold cache its compilation runs while the workers start and run their first files."""
+    """MuJoCo's log off in every test process."""
     from udesmc.rig.builder import quiet_mujoco_log
 
     quiet_mujoco_log()  # as the commands do: no MUJOCO_LOG.TXT from the tests' own runs (and their forks)
-    if hasattr(config, "workerinput") or not jit.available():
+
+
+@pytest.fixture(autouse=True)
+def _compiled_path(request, monkeypatch):
+    """A test marked ``compiled`` runs with the compiled path on and waits for a compilation in progress."""
+    if request.node.get_closest_marker("compiled") is None:
         return
-    _warming.append(
-        subprocess.Popen([sys.executable, "-c", _WARM_UP], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    )
-
-
-def pytest_unconfigure(config):
-    for proc in _warming:
-        try:
-            proc.wait(timeout=120)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    _warming.clear()
+    if importlib.util.find_spec("numba") is None:
+        pytest.skip("numba is not installed: there is no compiled path (the extra udesmc[fast])")
+    monkeypatch.setenv(jit.ENV_SWITCH, "1")
+    monkeypatch.setenv(jit.ENV_WAIT, "1")
 
 
 #: relative tolerance of two runs of one scenario that must agree: the compiled loop against the numpy path
@@ -114,12 +88,7 @@ def _file(item) -> str:
 
 
 def pytest_collection_modifyitems(config, items):
-    def rank(item):
-        if "quick_study" in getattr(item, "fixturenames", ()):
-            return 0
-        return 1 if _file(item) in WITHOUT_COMPILED_LOOP else 2
-
-    items.sort(key=rank)  # stable: the collection order within each rank
+    items.sort(key=lambda item: "quick_study" not in getattr(item, "fixturenames", ()))  # stable: the study first
     for item in items:
         uses_study = "quick_study" in getattr(item, "fixturenames", ())
         group = QUICK_STUDY_GROUP if uses_study else _file(item)

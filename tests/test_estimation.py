@@ -12,6 +12,7 @@ from udesmc.estimation.estimated import EstimatedController
 from udesmc.lti import zoh
 from udesmc.rig import analytic
 from udesmc.rig.parameters import RigParameters
+from udesmc.simulation import kernel
 from udesmc.testbed import config as cfgmod
 from udesmc.testbed.config import TestbedConfig
 from udesmc.testbed.scenario import build, run_scenarios, true_parameters
@@ -277,10 +278,13 @@ def wait_for_compilation(monkeypatch):
     monkeypatch.setenv(jit.ENV_WAIT, "1")
 
 
-@pytest.mark.skipif(not jit.available(), reason="numba not installed")
+@pytest.mark.compiled
 def test_compiled_loop_behind_an_estimator_equals_the_numpy_path(wait_for_compilation):
-    cfg = _cfg("controller.law=proposed", "controller.estimator=kalman", t_final=0.5)
+    # the MuJoCo engine: the compiled loop steps MuJoCo's rig (the analytic engine of RIG has no compiled body)
+    cfg = _cfg("controller.law=proposed", "controller.estimator=kalman", "plant.engine=mujoco", t_final=0.5)
+    before = kernel.runs()[0]
     compiled = run_scenarios([cfg]).trajectory
+    assert kernel.runs()[0] > before, "closed_loop did not run the compiled body"
     with jit.disabled():
         plain = run_scenarios([cfg]).trajectory
     np.testing.assert_array_equal(compiled.u, plain.u)
@@ -296,7 +300,7 @@ def _estimator_body(st, ys, us, out):
         estimated.predict(st, us[k])
 
 
-@pytest.mark.skipif(not jit.available(), reason="numba not installed")
+@pytest.mark.compiled
 @pytest.mark.parametrize("kind", ["eso", "levant"])
 def test_compiled_estimator_kernels_equal_the_numpy_kernels(kind, wait_for_compilation):
     """The estimator's kernels alone, compiled and in numpy, on the same measurements (per-element gains)."""

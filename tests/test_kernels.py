@@ -93,12 +93,14 @@ CASES = {
 }
 
 
+@pytest.mark.compiled
 @pytest.mark.parametrize("case", CASES, ids=list(CASES))
 def test_compiled_loop_equals_the_numpy_path(case, assert_same_trajectory):
     a, b = _both([apply_overrides(Config(), SHORT + CASES[case])])
     assert_same_trajectory(a, b)
 
 
+@pytest.mark.compiled
 def test_compiled_loop_equals_the_numpy_path_for_a_batch_with_per_run_values(assert_same_trajectory):
     """Per-run k, tau and policy make one product matrix per element (the stacked product)."""
     base = apply_overrides(Config(), SHORT)
@@ -123,6 +125,7 @@ def test_compiled_loop_equals_the_numpy_path_for_a_batch_with_per_run_values(ass
     assert_same_trajectory(*_both(cfgs))
 
 
+@pytest.mark.compiled
 @pytest.mark.parametrize("reading", SAT_READINGS)
 def test_compiled_loop_equals_the_numpy_path_for_every_sat_reading(reading, assert_same_trajectory):
     cfg = apply_overrides(Config(), SHORT)
@@ -162,6 +165,7 @@ def test_a_component_without_kernel_takes_the_numpy_path():
     assert ctrl.kernel() is None  # rho(x, t) is Python code
 
 
+@pytest.mark.compiled
 def test_the_loop_falls_back_to_the_numpy_path_when_numba_is_switched_off(monkeypatch, assert_same_trajectory):
     cfg = apply_overrides(Config(), SHORT)
     compiled = run_scenarios([cfg]).trajectory
@@ -200,6 +204,7 @@ np.save({str(tmp_path / "u.npy")!r}, traj.u)
     np.testing.assert_allclose(np.load(tmp_path / "u.npy"), compiled.u, rtol=TOL, atol=1e-300)
 
 
+@pytest.mark.compiled
 def test_address_access_reads_and_writes_the_arrays_themselves():
     arrays = [np.arange(3.0), np.arange(3.0) + 10]
     addr = mujoco_address.addresses(arrays)
@@ -298,6 +303,7 @@ def test_first_use_waits_while_another_process_holds_the_compile_lock():
     assert blocked and entered.is_set()
 
 
+@pytest.mark.compiled
 def test_a_first_run_takes_the_numpy_path_while_another_process_compiles(monkeypatch, assert_same_trajectory):
     """A process's first compiled run does not wait for another process's compilation: while the
     compile lock is held elsewhere, claim() gives None and the run takes the numpy path, with the
@@ -330,6 +336,7 @@ def test_a_first_run_takes_the_numpy_path_while_another_process_compiles(monkeyp
     claimed._claim.close()
 
 
+@pytest.mark.compiled
 def test_the_surface_of_one_element_takes_numpys_dot_product_compiled_too():
     """numpy computes (1, n) @ (n,) as a BLAS dot product and (N, n) @ (n,) as a gemv, numba both as a gemv;
     they round differently in about half of random cases. smc_kernel.surface (sigma(0) of the modified
@@ -352,6 +359,7 @@ def test_the_surface_of_one_element_takes_numpys_dot_product_compiled_too():
             assert np.array_equal(want, got), (n, want - got)
 
 
+@pytest.mark.compiled
 def test_a_kernel_state_holding_two_kernel_states_compiles_and_equals_the_numpy_path(tmp_path):
     """An estimator wrapping a law (the [deploy] design, tests/kernel_composite.py): the controller's kernel
     state is a namedtuple of the estimator's and the law's kernel states, its control kernel calls both.

@@ -49,6 +49,7 @@ def test_the_default_run_writes_a_3_4_mb_recording_with_series_at_1000_hz_and_th
 
 
 @pytest.mark.claims
+@pytest.mark.compiled
 def test_the_compiled_loop_and_the_numpy_path_give_the_same_run_to_the_bit(tmp_path, monkeypatch):
     """README (speed): the compiled loop's numbers are the numpy path's to the bit. `udesmc run` (2 s of the default
     scenario) once compiled (waiting for the compilation if another process holds it) and once with the compiled

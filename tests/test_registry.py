@@ -101,6 +101,7 @@ def _sec5_run(plant_name: str, law: str):
     return run
 
 
+@pytest.mark.compiled
 @pytest.mark.parametrize("plant, law", PAIRS, ids=[f"{p}-{c}" for p, c in PAIRS])
 def test_every_registered_plant_and_controller_run_the_same_on_the_compiled_loop_and_numpy(
     plant, law, assert_same_trajectory
