@@ -125,6 +125,7 @@ def test_an_env_ending_early_resets_alone_and_keeps_its_own_episode_time():
     sync.close()
 
 
+@pytest.mark.compiled
 @pytest.mark.parametrize("n", [1, 5])
 def test_small_batches_on_the_compiled_loop_give_the_same_numbers(n):
     native, sync = _pair(n, **REALISM)
