@@ -12,12 +12,23 @@ of the recording's encoding into memory). A process started by the test runs the
 (``udesmc.cli.main``) through a small driver that applies the injection and writes a marker file
 when the stage is reached (the handshake, polled with a deadline: no fixed sleep, no CPU-time guess); the
 deadlines below are on the process after that moment, never a speed criterion.
+
+Each such process is a fork of one "zygote" process per module (:data:`ZYGOTE`), which has imported what
+every run imports (numpy, SciPy's signal package, MuJoCo, numba, udesmc's simulation: about 2 of the 4 CPU-s
+of a fresh `udesmc run`) and nothing that starts a thread (Rerun and pyarrow do; the child imports them, as
+the command does): the child then runs the driver and ends as the command does, through the interpreter's
+own exit (atexit, daemon threads left behind), with its own stdout and stderr, and its exit code or signal
+is reported by the zygote, which waits for it. The stages after the simulation run it on the numpy path
+(``UDESMC_JIT=0``: the same run, without loading the compiled loop from numba's cache); a signal while
+simulating lands in the compiled loop, as a user's run does.
 """
 
 from __future__ import annotations
 
 import errno
+import json
 import os
+import select
 import shutil
 import signal
 import subprocess
@@ -89,20 +100,132 @@ DRIVER = textwrap.dedent(
     """
 )
 
-SHORT = ["--set", "run.t_final=0.5", "--set", "plant.engine=analytic"]
+SHORT = ["--set", "run.t_final=0.1", "--set", "plant.engine=analytic"]
 LONG = ["--set", "run.t_final=60", "--set", "plant.engine=analytic"]
 
+#: the zygote: `python -c ZYGOTE DRIVER`; it imports what every run imports, says "ready THREADS", then for
+#: each request line [cwd, stdout file, stderr file, environment, driver arguments] forks a child that runs
+#: the driver (whose sys.exit ends the child as the command ends), says "pid PID", waits for the child and
+#: says "exit CODE" (Popen's returncode: negative for a signal)
+ZYGOTE = textwrap.dedent(
+    """
+    import json, os, sys
+    driver, reply = sys.argv[1], os.fdopen(os.dup(1), "w", buffering=1)
+    import udesmc.cli, udesmc.files, udesmc.reports, udesmc.testbed.run, udesmc.testbed.scenario, numba
+    reply.write(f"ready {len(os.listdir('/proc/self/task'))}\\n")
+    for line in sys.stdin:
+        cwd, out, err, env, argv = json.loads(line)
+        pid = os.fork()
+        if pid == 0:
+            reply.close()
+            os.chdir(cwd)
+            os.environ.update(env)
+            for fd, path, flags in ((0, os.devnull, os.O_RDONLY), (1, out, os.O_WRONLY | os.O_CREAT | os.O_EXCL),
+                                    (2, err, os.O_WRONLY | os.O_CREAT | os.O_EXCL)):
+                new = os.open(path, flags, 0o644)
+                os.dup2(new, fd)
+                os.close(new)
+            sys.argv = ["-c", *argv]
+            exec(compile(driver, "<driver>", "exec"), {"__name__": "__main__"})  # ends with sys.exit
+            sys.exit(0)
+        reply.write(f"pid {pid}\\n")
+        reply.write(f"exit {os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1])}\\n")
+    """
+)
 
-def _start(tmp_path, stage: str, *args: str):
-    marker = tmp_path / f"marker-{stage}"
-    proc = subprocess.Popen(
-        [sys.executable, "-c", DRIVER, str(marker), stage, *args],
-        cwd=tmp_path,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    return proc, marker
+
+class _Zygote:
+    """The zygote process (:data:`ZYGOTE`) and the line reader of its replies (a pipe read without buffering,
+    so that ``select`` sees every reply that has not been read)."""
+
+    def __init__(self):
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", ZYGOTE, DRIVER], stdin=subprocess.PIPE, stdout=subprocess.PIPE, bufsize=0
+        )
+        self._buffer = b""
+        ready = self.line(TO_STAGE_S)
+        assert ready == "ready 1", f"the zygote is not ready with one thread (fork would be unsafe): {ready}"
+
+    def line(self, timeout: float) -> str | None:
+        """The next reply line, or None when none comes within ``timeout`` seconds."""
+        end = time.monotonic() + timeout
+        fd = self.proc.stdout.fileno()
+        while b"\n" not in self._buffer:
+            if not select.select([fd], [], [], max(0.0, end - time.monotonic()))[0]:
+                return None
+            chunk = os.read(fd, 4096)
+            assert chunk, f"the zygote ended (exit {self.proc.wait()})"
+            self._buffer += chunk
+        line, self._buffer = self._buffer.split(b"\n", 1)
+        return line.decode()
+
+    def close(self):
+        self.proc.stdin.close()
+        self.proc.wait(timeout=60)
+
+
+class _Forked:
+    """A child of the zygote, with the part of Popen's interface that the tests use."""
+
+    def __init__(self, zygote: _Zygote, cwd: Path, env: dict, argv: list[str]):
+        self._zygote, self._out, self._err = zygote, cwd / "child.stdout", cwd / "child.stderr"
+        self.returncode: int | None = None
+        request = [str(cwd), str(self._out), str(self._err), env, argv]
+        zygote.proc.stdin.write((json.dumps(request) + "\n").encode())
+        reply = zygote.line(TO_STAGE_S)
+        assert reply is not None and reply.startswith("pid "), reply
+        self.pid = int(reply.removeprefix("pid "))
+
+    def _ended(self, timeout: float) -> bool:
+        if self.returncode is None:
+            reply = self._zygote.line(timeout)
+            if reply is None:
+                return False
+            assert reply.startswith("exit "), reply
+            self.returncode = int(reply.removeprefix("exit "))
+        return True
+
+    def poll(self) -> int | None:
+        self._ended(0.0)
+        return self.returncode
+
+    def communicate(self, timeout: float = TO_STAGE_S) -> tuple[str, str]:
+        if not self._ended(timeout):
+            raise subprocess.TimeoutExpired(f"udesmc child {self.pid}", timeout)
+        return self._out.read_text(), self._err.read_text()
+
+    def send_signal(self, sig: int) -> None:
+        if self.returncode is None:
+            os.kill(self.pid, sig)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+
+@pytest.fixture(scope="module")
+def zygote():
+    process = _Zygote()
+    yield process
+    process.close()
+
+
+@pytest.fixture
+def start(zygote):
+    """``start(tmp_path, stage, *udesmc arguments) -> (process, marker)``; a child still running at the end is
+    killed."""
+    children = []
+
+    def start_(tmp_path, stage: str, *args: str):
+        marker = tmp_path / f"marker-{stage}"
+        env = {} if stage == "simulating" else {"UDESMC_JIT": "0"}
+        children.append(_Forked(zygote, tmp_path, env, [str(marker), stage, *args]))
+        return children[-1], marker
+
+    yield start_
+    for child in children:
+        if child.poll() is None:
+            child.kill()
+            child.communicate()
 
 
 def _wait_for_marker(proc, marker: Path) -> str:
@@ -152,8 +275,8 @@ def _can_mount_tmpfs(where: Path) -> bool:
 
 # --------------------------------------------------------------------------- a full file system
 @pytest.mark.claims
-def test_a_full_file_system_ends_the_run_within_10_s_with_exit_5_one_line_and_nothing_left(tmp_path):
-    """`udesmc run --out MNT/out` on a 64 kB tmpfs (a real full disk; a 0.5 s run's run.rrd is 170 kB), or,
+def test_a_full_file_system_ends_the_run_within_10_s_with_exit_5_one_line_and_nothing_left(tmp_path, start):
+    """`udesmc run --out MNT/out` on a 64 kB tmpfs (a real full disk; a 0.1 s run's run.rrd is 360 kB), or,
     where the test cannot mount one, with every write raising ENOSPC: exit 5 within 10 s of the first
     ENOSPC, the one line names run.rrd and the error, and the folder the command created is gone."""
     mnt = tmp_path / "mnt"
@@ -162,7 +285,7 @@ def test_a_full_file_system_ends_the_run_within_10_s_with_exit_5_one_line_and_no
         mnt.mkdir(exist_ok=True)
     try:
         out = mnt / "out"
-        proc, marker = _start(tmp_path, "watch" if mounted else "enospc", "run", *SHORT, "--out", str(out))
+        proc, marker = start(tmp_path, "watch" if mounted else "enospc", "run", *SHORT, "--out", str(out))
         fault = _wait_for_marker(proc, marker)
         rc, err, stdout = _finish(proc, AFTER_FAULT_S)
         assert fault.startswith("fault"), fault
@@ -195,11 +318,11 @@ def test_an_io_error_while_writing_is_exit_5_naming_the_file_and_keeps_the_folde
     _as_it_was(folder)
 
 
-def test_a_write_that_does_not_finish_ends_the_run_within_10_s_with_exit_5(tmp_path):
+def test_a_write_that_does_not_finish_ends_the_run_within_10_s_with_exit_5(tmp_path, start):
     """The write of run.rrd blocks for ever (a file system that stopped answering): the command gives up
     after files.STALL_S without progress, exit 5, one line, the existing folder as it was."""
     folder = _existing(tmp_path)
-    proc, marker = _start(tmp_path, "writing", "run", *SHORT, "--out", str(folder))
+    proc, marker = start(tmp_path, "writing", "run", *SHORT, "--out", str(folder))
     _wait_for_marker(proc, marker)
     rc, err, _ = _finish(proc, AFTER_FAULT_S)
     assert files.STALL_S < AFTER_FAULT_S
@@ -210,11 +333,11 @@ def test_a_write_that_does_not_finish_ends_the_run_within_10_s_with_exit_5(tmp_p
     _as_it_was(folder)
 
 
-def test_an_encoding_of_the_recording_that_does_not_finish_ends_the_run_within_10_s_with_exit_5(tmp_path):
+def test_an_encoding_of_the_recording_that_does_not_finish_ends_the_run_within_10_s_with_exit_5(tmp_path, start):
     """Rerun's flush of the encoded recording never returns: the command stops at the encoding's deadline
     (udesmc.recording.rrd.ENCODE_DEADLINE_S plus its share per sample), exit 5, one line naming run.rrd."""
     folder = _existing(tmp_path)
-    proc, marker = _start(tmp_path, "encoding", "run", *SHORT, "--out", str(folder))
+    proc, marker = start(tmp_path, "encoding", "run", *SHORT, "--out", str(folder))
     _wait_for_marker(proc, marker)
     rc, err, _ = _finish(proc, AFTER_FAULT_S)
     assert rc == 5 and len(err) == 1, err
@@ -237,14 +360,14 @@ SIGNAL_CASES = [
 
 @pytest.mark.claims
 @pytest.mark.parametrize("stage, sig", SIGNAL_CASES, ids=[f"{s}-{g.name}" for s, g in SIGNAL_CASES])
-def test_sigint_and_sigterm_end_the_run_at_every_stage_and_keep_the_folder_as_it_was(stage, sig, tmp_path):
+def test_sigint_and_sigterm_end_the_run_at_every_stage_and_keep_the_folder_as_it_was(stage, sig, tmp_path, start):
     """`udesmc run --out EXISTING` gets the signal while it simulates (a 60 s run, once the loop reports
     progress), while Rerun encodes the recording, or while run.rrd is written (both made to block for
     ever): one line saying what was kept, exit 128 + signal within 10 s, EXISTING and its file as they
     were (no partial file, no lock)."""
     code = 128 + sig
     folder = _existing(tmp_path)
-    proc, marker = _start(tmp_path, stage, "run", *(LONG if stage == "simulating" else SHORT), "--out", str(folder))
+    proc, marker = start(tmp_path, stage, "run", *(LONG if stage == "simulating" else SHORT), "--out", str(folder))
     _wait_for_marker(proc, marker)
     proc.send_signal(sig)
     rc, err, out = _finish(proc, AFTER_FAULT_S)
@@ -252,7 +375,7 @@ def test_sigint_and_sigterm_end_the_run_at_every_stage_and_keep_the_folder_as_it
     if stage == "simulating":
         assert " at t = " in err[0] and err[0].endswith(" s of 60 s; nothing written"), err
     else:
-        assert err[0].endswith("while writing the recording (t = 0.5 s simulated); nothing written"), err
+        assert err[0].endswith("while writing the recording (t = 0.1 s simulated); nothing written"), err
     assert out == ""
     _as_it_was(folder)
     assert not (folder / LOCK_NAME).exists()
