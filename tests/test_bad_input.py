@@ -306,15 +306,17 @@ def test_console_script_bad_input_is_one_line(tmp_path):
     assert out == "" and sorted(p.name for p in tmp_path.iterdir()) == []
 
 
-# tau is a per-run value, the sensors' seed is not: 3 groups of 8 points, cut into tasks of 4 points
-# on 2 workers (udesmc/scale/sweep.py), each about 2 s: the interruption comes once the first task's
-# points are in results.jsonl (polled), with 20 of the 24 points still to run
+# tau is a per-run value, the run's length is not: 3 groups of 8 points, cut into tasks of 4 points on
+# 2 workers (udesmc/scale/sweep.py), the group of the first point first. The first group's runs are 0.2 s
+# long (a task takes well under a second once the workers have imported the simulation), the other two
+# groups' 30 s (tens of seconds a task): the interruption comes once the first task's points are in
+# results.jsonl (polled), and 16 or more of the 24 points cannot have finished by then
 SWEEP = """
 [sweep]
-set = ["run.t_final=3", "plant.engine=\\"analytic\\""]
+set = ["plant.engine=\\"analytic\\""]
 [fields]
 "controller.tau" = [0.01, 0.008, 0.005, 0.004, 0.003, 0.002, 0.0015, 0.001]
-"sensors.seed" = [1, 2, 3]
+"run.t_final" = [0.2, 30.0, 31.0]
 """
 
 
@@ -330,11 +332,12 @@ def _alive(pid: int) -> bool:
         return False
 
 
-def test_concurrent_sweeps_interrupt_and_kill(tmp_path):
+def test_concurrent_sweeps_interrupt_and_kill(tmp_path, capfd):
     """Two sweeps into one folder: the second exits 2 at once naming the first one's PID. Ctrl-C to
     the first one's process group: one line saying how many finished points it kept, exit 130,
     its workers gone. A sweep killed by SIGKILL: its workers die with it, and the next command
-    into the folder takes its stale lock over and removes its partial file."""
+    into the folder (`udesmc run`, in this process: the same code) takes its stale lock over and
+    removes its partial file."""
     (tmp_path / "s.toml").write_text(SWEEP)
     out = tmp_path / "out"
     first = _udesmc("sweep", "s.toml", "--workers", "2", "--out", str(out), cwd=tmp_path, start_new_session=True)
@@ -371,14 +374,9 @@ def test_concurrent_sweeps_interrupt_and_kill(tmp_path):
     assert (killed / LOCK_NAME).read_text() == f"{third.pid}\n"  # a stale lock of a dead PID
     stale = killed / ".summary.json.abcd1234.partial"
     stale.write_text("cut by a kill")
-    fourth = subprocess.run(
-        [EXE, "run", *SHORT, "--set", "plant.engine=analytic", "--out", str(killed)],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert fourth.returncode == 0, fourth.stderr
+    capfd.readouterr()
+    rc = cli.main(["run", *SHORT, "--set", "plant.engine=analytic", "--out", str(killed)])
+    assert rc == 0, capfd.readouterr().err
     assert sorted(p.name for p in killed.iterdir()) in (
         ["run.rrd", "summary.json"],
         ["results.jsonl", "run.rrd", "summary.json"],
