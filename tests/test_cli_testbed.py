@@ -1,13 +1,16 @@
 """``udesmc run`` and ``udesmc reproduce section6 --quick`` end to end, TOML configs, and the
 command line's handling of bad input (exit 2, one line) and divergence (exit 3, one line).
 
-The end-to-end runs use the venv's own ``udesmc`` executable in a subprocess; the error cases
-call :func:`udesmc.cli.main` in-process (the same code path, seconds faster) and one of them is
-repeated through the executable to check that no traceback reaches the terminal.
+``udesmc run`` end to end uses the venv's own ``udesmc`` executable in a subprocess; ``reproduce
+section6 --quick`` and the error cases call :func:`udesmc.cli.main` in-process (the same code path,
+seconds faster) and one error case is repeated through the executable to check that no traceback
+reaches the terminal.
 """
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import math
 import subprocess
@@ -228,15 +231,19 @@ def test_diverging_run_exits_3_with_one_line_and_no_nan_written(tmp_path, capsys
 # --------------------------------------------------------------------------- reproduce section6 --quick
 @pytest.fixture(scope="module")
 def section6(tmp_path_factory):
-    """`udesmc reproduce section6 --quick --out DIR`, once for this module (its slowest part)."""
+    """`udesmc reproduce section6 --quick --out DIR`, once for this module (its slowest part): the command line's
+    own code (:func:`udesmc.cli.main`) in this process, without a second process's imports; what it prints on
+    stdout is kept (the executable end to end: `udesmc run` above)."""
     out = tmp_path_factory.mktemp("section6")
-    proc = udesmc("reproduce", "section6", "--quick", "--out", str(out), cwd=out)
-    assert proc.returncode == 0, proc.stderr
-    return out, json.loads((out / "section6.json").read_text()), proc
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        rc = cli.main(["reproduce", "section6", "--quick", "--out", str(out)])
+    assert rc == 0
+    return out, json.loads((out / "section6.json").read_text()), printed.getvalue()
 
 
 def test_section6_writes_its_files(section6):
-    out, _, proc = section6
+    out, _, stdout = section6
     names = {p.name for p in out.iterdir()}
     assert {
         "section6.json",
@@ -249,7 +256,7 @@ def test_section6_writes_its_files(section6):
         assert (out / name).stat().st_size > 0, name
     for png in ("section6_fig7_tau10ms.png", "section6_fig8_tau1ms.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    printed = {Path(line).name for line in proc.stdout.splitlines()}
+    printed = {Path(line).name for line in stdout.splitlines()}
     assert {"section6.json", "section6.md", "section6.rrd"} <= printed
 
 
