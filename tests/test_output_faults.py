@@ -13,15 +13,16 @@ of the recording's encoding into memory). A process started by the test runs the
 when the stage is reached (the handshake, polled with a deadline: no fixed sleep, no CPU-time guess); the
 deadlines below are on the process after that moment, never a speed criterion.
 
-Each such process is a fork of one "zygote" process per module and test process (:data:`ZYGOTE`), which
-has imported what every run imports (numpy, SciPy's signal package, MuJoCo, numba, udesmc's simulation:
-measured 1.6-1.9 of the 3.8-4 CPU-s of a fresh `udesmc run --set run.t_final=0.1`) and nothing that starts a
-thread (Rerun and pyarrow do; the child imports them, as the command does). The child runs the driver and
-ends as the command does, through the interpreter's own exit (atexit handlers, threads that are not daemons
-joined: one that never ends makes the test fail, as it would with a fresh process), with its own stdout and
-stderr; the zygote waits for it and reports its exit code (or signal). The cases of the stages after the
-simulation simulate on the numpy path (``UDESMC_JIT=0``: the same run, without loading the compiled loop
-from numba's cache); a signal while simulating lands in the compiled loop, as in a user's run.
+Each such process is a fork of one "zygote" process per module and test process (:data:`ZYGOTE`), which has
+imported what every run imports (numpy, SciPy's signal package, MuJoCo, numba, udesmc's simulation: measured
+2.1 CPU-s of the 3.4 (numpy path) or 4.3 (compiled loop) of a fresh `udesmc run --set run.t_final=0.1 --set
+plant.engine=analytic`) and nothing that starts a thread (Rerun and pyarrow do; the child imports them, as the
+command does). The child runs the driver and ends as the command does, through the interpreter's own exit
+(atexit handlers, threads that are not daemons joined: one that never ends makes the test fail, as it would
+with a fresh process), with its own stdout and stderr; the zygote waits for it and reports its exit code (or
+signal). The cases of the stages after the simulation simulate on the numpy path (``UDESMC_JIT=0``: the same
+run, without loading the compiled loop from numba's cache); a signal while simulating lands in the compiled
+loop, as in a user's run.
 """
 
 from __future__ import annotations
