@@ -37,8 +37,8 @@ os.environ.setdefault(jit.ENV_SWITCH, "0")  # the session's runs take the numpy 
 #: the group of the tests that use the session's quick chatter study
 QUICK_STUDY_GROUP = "quick_study"
 
-#: files whose tests share no fixture and mostly wait on a process of their own: one group per test, so that
-#: xdist spreads them over the workers instead of running them one after the other
+#: files whose tests mostly wait on a process of their own (and share at most a cheap module fixture): one group
+#: per test, so that xdist spreads them over the workers instead of running them one after the other
 PER_TEST_GROUPS = ("tests/test_output_faults.py",)
 
 

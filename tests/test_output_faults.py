@@ -20,9 +20,9 @@ plant.engine=analytic`) and nothing that starts a thread (Rerun and pyarrow do; 
 command does). The child runs the driver and ends as the command does, through the interpreter's own exit
 (atexit handlers, threads that are not daemons joined: one that never ends makes the test fail, as it would
 with a fresh process), with its own stdout and stderr; the zygote waits for it and reports its exit code (or
-signal). The cases of the stages after the simulation simulate on the numpy path (``UDESMC_JIT=0``: the same
-run, without loading the compiled loop from numba's cache); a signal while simulating lands in the compiled
-loop, as in a user's run.
+signal). The runs take the analytic engine (no MuJoCo model to build) on the numpy path, as the whole default
+test session does (``UDESMC_JIT=0``, tests/conftest.py); the cases of the stages after the simulation set it
+whatever the session's setting.
 """
 
 from __future__ import annotations
