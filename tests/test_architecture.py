@@ -10,6 +10,7 @@ argument.
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 import pytest
@@ -93,22 +94,27 @@ def _package(name: str) -> str:
     return ".".join(parts[:2]) if len(parts) > 1 else name
 
 
-def _imports(path: Path):
-    tree = ast.parse(path.read_text(), filename=str(path))
-    for node in ast.walk(tree):
+@functools.cache
+def _imports(path: Path) -> tuple[tuple[int, str], ...]:
+    """Return (line, module) of every import in ``path``, parsed once for all the tests (the files do not change)."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
         if isinstance(node, ast.Import):
             for alias in node.names:
-                yield node.lineno, alias.name
+                found.append((node.lineno, alias.name))
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            yield node.lineno, node.module
+            found.append((node.lineno, node.module))
             for alias in node.names:  # "from udesmc.control import smc" imports udesmc.control.smc
-                yield node.lineno, f"{node.module}.{alias.name}"
+                found.append((node.lineno, f"{node.module}.{alias.name}"))
+    return tuple(found)
 
 
-def _modules():
-    return sorted(p for p in ROOT.rglob("*.py"))
+@functools.cache
+def _modules() -> tuple[Path, ...]:
+    return tuple(sorted(ROOT.rglob("*.py")))
 
 
+@functools.cache
 def _known(name: str) -> bool:
     return (ROOT.parent / Path(*name.split("."))).with_suffix(".py").is_file() or (
         ROOT.parent / Path(*name.split(".")) / "__init__.py"
