@@ -24,7 +24,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import udesmc.gym as ugym
-from udesmc import cli
+from udesmc import cli, jit
 from udesmc.control import registry
 from udesmc.errors import ConfigError
 from udesmc.rig import analytic
@@ -251,8 +251,10 @@ _RENDER_SCRIPT = textwrap.dedent("""
 
 
 def test_rgb_array_rendering_through_mujoco_renderer_with_egl():
-    """MuJoCo picks its GL backend when it is imported, hence a fresh interpreter with MUJOCO_GL=egl."""
-    env = {**os.environ, "MUJOCO_GL": "egl", "OPENBLAS_NUM_THREADS": "1"}
+    """MuJoCo picks its GL backend when it is imported, hence a fresh interpreter with MUJOCO_GL=egl. The
+    interpreter's episodes take the numpy path (UDESMC_JIT=0: the same numbers, without loading numba and the
+    compiled loop, about 1.3 CPU-s; rendering never runs compiled code)."""
+    env = {**os.environ, "MUJOCO_GL": "egl", "OPENBLAS_NUM_THREADS": "1", jit.ENV_SWITCH: "0"}
     proc = subprocess.run([sys.executable, "-c", _RENDER_SCRIPT], env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     if "RENDER_UNAVAILABLE" in proc.stdout:
