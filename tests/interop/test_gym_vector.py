@@ -92,11 +92,26 @@ def test_make_vec_builds_the_native_vector_env_with_next_step_autoreset():
 @pytest.mark.claims
 def test_64_envs_give_sync_vector_envs_numbers_per_index_across_autoresets():
     """At 64 envs (mujoco.batch on every core) with every realism switch, uncertainty drawn per env and
-    episode: 70 steps cover two next-step autoresets of every env, observations bit for bit."""
-    native, sync = _pair(64, **REALISM)
-    assert native.unwrapped._parts.plant.stepping == "batch"
-    ends = _run_both(native, sync, 70)
+    episode, observations bit for bit across two next-step autoresets of every env, at 8 different steps of
+    the batch: env i's first episode ends at step 1 + i % 8 (a non-finite action terminates it; not at step 0,
+    whose NaN reward Gymnasium's passive checker of the sync env would warn about), its second one (32 steps)
+    by truncation 33 steps later, so 43 steps cover both autoresets of every env (the steps after its two
+    ends). Random actions otherwise, as in the other tests."""
+    n = 64
+    first_end = 1 + np.arange(n) % 8
+    rng = np.random.default_rng(3)
+
+    def actions(t):
+        a = rng.uniform(-10, 10, (n, 1))
+        a[first_end == t, 0] = np.nan
+        return a
+
+    native, sync = _pair(n, **REALISM)
+    assert native.unwrapped._parts.plant.stepping == "batch" and native.unwrapped.steps == 32
+    ends = _run_both(native, sync, 43, actions=actions)
     assert ends.sum(axis=0).min() >= 2  # every env ended (and was reset) at least twice
+    envs = np.arange(n)
+    assert ends[first_end, envs].all() and ends[first_end + 33, envs].all() and ends.sum() == 2 * n
     draws = np.array(native.unwrapped._factors["link_inertia"])
     assert len(set(draws.tolist())) == 64  # each env its own draw
     native.close()
