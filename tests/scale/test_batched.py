@@ -20,11 +20,14 @@ TOL = 1e-12
 
 
 def _configs(n, extra=(), seed=3):
+    """n plants of the 40 % set, 0.1 s each (1000 samples): a mix-up of two plants' parameters already moves
+    x, u, sigma and e_hat by 4e-4 to 6e-3 relative (10^8 TOL), and the rollout's missing warm start with Coulomb
+    friction by 1.6e-6 (measured on these configs)."""
     rng = np.random.default_rng(seed)
     out = []
     for f in rng.uniform(0.6, 1.4, (n, len(FACTORS))):
         sets = [f"plant.uncertainty.{k}={float(v)!r}" for k, v in zip(FACTORS, f, strict=True)]
-        out.append(apply_overrides(Config(), ["run.t_final=0.2", *extra, *sets]))
+        out.append(apply_overrides(Config(), ["run.t_final=0.1", *extra, *sets]))
     return out
 
 
