@@ -12,6 +12,7 @@ from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 import numpy as np
 import pytest
 
+from udesmc import jit
 from udesmc.cli import main
 from udesmc.scale import sweep as sw
 from udesmc.testbed import config as cfgmod
@@ -64,7 +65,10 @@ def _write(tmp_path, text, name="x.toml"):
     return path
 
 
-def test_local_end_to_end_and_resume(sweep_file, tmp_path):
+def test_local_end_to_end_and_resume(sweep_file, tmp_path, monkeypatch):
+    # the pools' forked workers take the numpy path (the same numbers): the claim is the sweep's bookkeeping,
+    # and each of the four fresh workers would load the compiled loop first (about 0.7 CPU-s each)
+    monkeypatch.setenv(jit.ENV_SWITCH, "0")
     base, points, _ = sw.load_sweep(sweep_file)
     out = tmp_path / "out"
     with ProcessPoolExecutor(max_workers=2) as pool:
@@ -172,9 +176,15 @@ def dask_cluster():
     distributed = pytest.importorskip(
         "distributed", reason="dask[distributed] not installed (pip install 'udesmc[dask]')"
     )
-    # one worker process on loopback: tasks and results cross a real TCP connection and pickling
+    # one worker process on loopback: tasks and results cross a real TCP connection and pickling; its runs take
+    # the numpy path (the same numbers, without loading numba and the compiled loop in the worker)
     with distributed.LocalCluster(
-        n_workers=1, threads_per_worker=2, processes=True, host="127.0.0.1", dashboard_address=None
+        n_workers=1,
+        threads_per_worker=2,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+        env={jit.ENV_SWITCH: "0"},
     ) as cluster:
         yield cluster
 
