@@ -9,9 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -202,18 +199,20 @@ def test_sat_law_matches_solve_ivp():
     """Two independent implementations of the sat-law closed loop (eq. 7 + eq. 9, standard reading) agree.
 
     Reference: the continuous closed loop x' = (A + dA) x + (b + db) u(x) + b 2 sin t, written here
-    independently, with solve_ivp (DOP853, rtol 1e-10, atol 1e-12); eps = 0.2, rho = 5, over 2 s.
-    Ours: the sampled loop at h = 4e-5 and 2e-5 (ZOH control, exact plant step).
+    independently, with solve_ivp (DOP853, rtol 1e-10, atol 1e-12); eps = 0.2, rho = 5, over 1 s: the reaching
+    phase, the entry into the layer (at 0.65 s, for good) and the in-layer loop after it. Ours: the sampled loop at
+    h = 4e-5 and 2e-5 (ZOH control, exact plant step).
 
     Tolerance, derived: the ZOH control lags the continuous one by u'(t)(t - t_k), h/2 u' on
     average; that input error passes through b_t and is forgotten at the slowest closed-loop rate,
     the sliding mode x1' = -4 x1 (time constant 1/4 s). So |x_h - x| <= (h/2) sup|u'| |b_t| / 4,
     with sup|u'| from the reference (about 100 /s): 1.5e-4 at h = 2e-5 (measured 3e-5). And the
     error is first order: halving h halves it (ratio 1.9-2.1), and the Richardson extrapolation
-    2 x_{h/2} - x_h agrees to O(h^2): below 1e-7 (measured 4e-9). A failure means the two
-    implementations describe different systems.
+    2 x_{h/2} - x_h agrees to O(h^2): below 1e-7 (measured 4e-9). The largest error is at 0.13 s, where u
+    changes fastest: over 2 s the three measured figures (3.0e-5, ratio 2.0001, 3.8e-9) and sup|u'| are identical
+    (checked once). A failure means the two implementations describe different systems.
     """
-    rho, eps = 5.0, 0.2
+    rho, eps, t_end = 5.0, 0.2, 1.0
     At, bt = A + DELTA_A, B + DELTA_B
 
     def u_cont(x):
@@ -223,11 +222,11 @@ def test_sat_law_matches_solve_ivp():
     def rhs(t, x):
         return At @ x + bt * u_cont(x) + B * 2.0 * np.sin(t)
 
-    ref = solve_ivp(rhs, (0.0, 2.0), X0, method="DOP853", rtol=1e-10, atol=1e-12, dense_output=True)
+    ref = solve_ivp(rhs, (0.0, t_end), X0, method="DOP853", rtol=1e-10, atol=1e-12, dense_output=True)
     assert ref.success
-    tq = np.linspace(0.0, 2.0, 201)
+    tq = np.linspace(0.0, t_end, 101)  # every 10 ms
     x_ref = ref.sol(tq).T
-    tt = np.linspace(0.0, 2.0, 20001)
+    tt = np.linspace(0.0, t_end, 10001)  # every 0.1 ms
     u_ref = np.array([u_cont(x) for x in ref.sol(tt).T])
     du_max = np.max(np.abs(np.diff(u_ref))) / (tt[1] - tt[0])
 
@@ -235,7 +234,7 @@ def test_sat_law_matches_solve_ivp():
     for h in (4e-5, 2e-5):
         cfg = ControllerConfig(law="sat", k=K, rho=rho, eps=eps, sample_time=h)
         ctrl = SlidingModeController(cfg, A, B, S)
-        traj = simulate_linear(plant(), ctrl, DisturbanceBank([SIN]), X0, 2.0, record=("x",))
+        traj = simulate_linear(plant(), ctrl, DisturbanceBank([SIN]), X0, t_end, record=("x",))
         got[h] = traj.x[0, np.round(tq / h).astype(int)]
     err = {h: np.max(np.abs(x - x_ref)) for h, x in got.items()}
     tol = 2e-5 / 2 * du_max * np.linalg.norm(bt) / 4.0
@@ -277,25 +276,28 @@ ASSUMPTION_KEYS = {
 
 @pytest.fixture(scope="module")
 def quick_report(tmp_path_factory):
-    """``udesmc reproduce section5 --quick --out DIR`` once per session, with the venv's command."""
+    """``udesmc reproduce section5 --quick --out DIR`` once per module, through the command line in this process.
+
+    In this process (as ``full_report`` below), not as a child ``udesmc``: the same command and report, without a
+    second interpreter's imports. The console script itself is run by tests/test_errors.py and
+    tests/test_bad_input.py.
+    """
+    from udesmc.cli import main
+
     out = tmp_path_factory.mktemp("section5")
-    exe = Path(sys.executable).with_name("udesmc")
-    proc = subprocess.run(
-        [str(exe), "reproduce", "section5", "--quick", "--out", str(out)], capture_output=True, text=True, timeout=120
-    )
-    assert proc.returncode == 0, proc.stderr
-    return out, json.loads((out / "section5.json").read_text()), proc
+    assert main(["reproduce", "section5", "--quick", "--out", str(out)]) == 0
+    return out, json.loads((out / "section5.json").read_text())
 
 
 def test_e2e_json_top_level_keys(quick_report):
     """section5.json has exactly the report's top-level keys."""
-    _, data, _ = quick_report
+    _, data = quick_report
     assert set(data) == TOP_KEYS
 
 
 def test_e2e_table_keys(quick_report):
     """Table keys are the definition's eps and tau values; every value a finite positive RMS."""
-    _, data, _ = quick_report
+    _, data = quick_report
     for name, keys in (("table1", {"0.02", "0.2", "2"}), ("table2", {"0.001", "0.01", "0.1"})):
         assert set(data[name]) == {"sinusoidal", "sawtooth"}, name
         for kind, row in data[name].items():
@@ -316,7 +318,7 @@ def test_e2e_table_keys(quick_report):
 def test_e2e_assumptions_and_ablation(quick_report):
     """Assumptions list at least the open values of the paper; ablation entries have exactly the four keys,
     one per (gate_variable, integrator_policy) combination."""
-    _, data, _ = quick_report
+    _, data = quick_report
     missing = ASSUMPTION_KEYS - set(data["assumptions"])
     assert not missing, f"assumptions lack {sorted(missing)}"
     abl = data["ablation"]
@@ -328,7 +330,7 @@ def test_e2e_assumptions_and_ablation(quick_report):
 
 def test_e2e_files_written(quick_report):
     """section5.md and the PNG figures exist and are not empty; the Markdown shows the tables."""
-    out, _, _ = quick_report
+    out, _ = quick_report
     md = (out / "section5.md").read_text()
     assert "Table 1" in md and "Table 2" in md and "Table 3" in md and "Fig. 3" in md
     pngs = sorted(out.glob("*.png"))
@@ -340,7 +342,7 @@ def test_e2e_files_written(quick_report):
 def test_e2e_step_halving_changes_rms_below_1_percent(quick_report):
     """Halving the step changes every reported RMS value by less than 1 %: recomputed here from each run's RMS at
     the step and at half the step, and compared with the report's per-run and largest changes."""
-    _, data, _ = quick_report
+    _, data = quick_report
     conv = data["assumptions"]["step_convergence"]
     changes = [abs(r["rms_half_step"] - r["rms"]) / abs(r["rms"]) for r in conv["runs"]]
     for r, change in zip(conv["runs"], changes, strict=True):
@@ -354,7 +356,7 @@ def test_e2e_calibration_best_point_and_objective_recomputed_from_its_table(quic
     and the paper's, equals the reported best objective within 0.1 % (the grid is searched at its own sample time,
     2e-4 s, the fitted Table 1 rerun at the report's: measured 1e-5 relative in quick mode), and no runner-up is
     better."""
-    _, data, _ = quick_report
+    _, data = quick_report
     cal, paper = data["calibration"], data["paper"]["table1"]
     logs = [math.log10(cal["table1"][k][e] / paper[k][e]) for k in paper for e in paper[k]]
     assert sum(x * x for x in logs) / len(logs) == pytest.approx(cal["best_objective"], rel=1e-3)
@@ -364,7 +366,7 @@ def test_e2e_calibration_best_point_and_objective_recomputed_from_its_table(quic
 
 def test_e2e_report_claims_consistent(quick_report):
     """The report's own numbers satisfy the paper's orderings (same claims as the short-run tests)."""
-    _, data, _ = quick_report
+    _, data = quick_report
     t1, t3, f3 = data["table1"], data["table3"], data["fig3"]
     for kind in ("sinusoidal", "sawtooth"):
         assert t1[kind]["0.02"] < t1[kind]["0.2"] < t1[kind]["2"]
@@ -378,7 +380,7 @@ def test_e2e_readings_of_eq9(quick_report):
     The standard reading is Table 1 itself (the same runs); the ratios per decade are
     (RMS(eps2)/RMS(eps1))^(1/log10(eps2/eps1)) of its rows, and the Markdown has the section.
     """
-    out, data, _ = quick_report
+    out, data = quick_report
     readings = data["readings"]
     assert set(readings) == {"standard", "gain", "constant"}
     assert readings["standard"]["table1"] == data["table1"]
@@ -490,7 +492,7 @@ def test_section5_paper_claims_hold_and_fig3_peaks_are_4018_and_27_v_and_bounds_
     """README (Sec. 5): RMS of sigma grows with eps and with tau; ude2 < ude1 < sat at eps = 0.02, tau = 1 ms; peak
     |u| 4018 V on the conventional surface against 27 V on the modified one; bounds (39)-(40) hold (recomputed from
     the report's mu). From `udesmc reproduce section5 --quick` (robust to it: the full run gives 4018 and 27.39 V)."""
-    _, data, _ = quick_report
+    _, data = quick_report
     _check_qualitative_claims(data)
 
 
@@ -498,7 +500,7 @@ def test_section5_paper_claims_hold_and_fig3_peaks_are_4018_and_27_v_and_bounds_
 def test_section5_paper_table1_grows_80_6x_and_14_4x_per_decade_and_ours_is_0_29_to_20x_the_paper(quick_report):
     """README (Sec. 5): the paper's sinusoidal Table 1 grows 80.6x and 14.4x per decade of eps, its Table 2 88x and
     29x per decade of tau; our Table 1 is 0.29-20x the paper's (quick: 0.294-20.4; full: 0.294-20.4)."""
-    _, data, _ = quick_report
+    _, data = quick_report
     _check_paper_ratio_claims(data)
 
 
