@@ -180,15 +180,25 @@ def max_relative_error(A, B, A_ref, B_ref) -> float:
     return float(np.max(np.abs(got[nz] - ref[nz]) / np.abs(ref[nz])))
 
 
-def _y(data) -> float:
-    return float(data.joint("theta").qpos[0] + data.joint("alpha").qpos[0])
+def _addresses(model: mujoco.MjModel) -> tuple[int, int, int, int, int]:
+    """Return the qpos addresses of theta and alpha, their dof addresses, and the motor's ctrl index."""
+    theta, alpha = model.joint("theta"), model.joint("alpha")
+    return (
+        int(theta.qposadr[0]),
+        int(alpha.qposadr[0]),
+        int(theta.dofadr[0]),
+        int(alpha.dofadr[0]),
+        int(model.actuator("motor").id),
+    )
 
 
 def measure_frequency_response(model: mujoco.MjModel, freqs_hz, amplitude: float = 1.0) -> np.ndarray:
     """Return the complex response V -> y at ``freqs_hz`` measured by sine dwell (module docstring)."""
     dt = model.opt.timestep
     data = mujoco.MjData(model)
-    motor = data.actuator("motor")
+    # the loop reads and writes data's arrays by index (no lookup by name per step); y = theta + alpha
+    q_theta, q_alpha, _, _, motor = _addresses(model)
+    qpos, ctrl = data.qpos, data.ctrl
     out = np.empty(len(freqs_hz), dtype=complex)
     for i, f in enumerate(freqs_hz):
         w = 2 * math.pi * f
@@ -198,11 +208,11 @@ def measure_frequency_response(model: mujoco.MjModel, freqs_hz, amplitude: float
         n_fit = int(round(n_periods * period / dt))
         mujoco.mj_resetData(model, data)
         y = np.empty(n_settle + n_fit + 1)
-        y[0] = _y(data)
+        y[0] = qpos[q_theta] + qpos[q_alpha]
         for k in range(n_settle + n_fit):
-            motor.ctrl[0] = amplitude * math.sin(w * (k + 0.5) * dt)
+            ctrl[motor] = amplitude * math.sin(w * (k + 0.5) * dt)
             mujoco.mj_step(model, data)
-            y[k + 1] = _y(data)
+            y[k + 1] = qpos[q_theta] + qpos[q_alpha]
         t = np.arange(n_settle, n_settle + n_fit + 1) * dt
         basis = np.column_stack([np.ones_like(t), t - t[0], np.sin(w * t), np.cos(w * t)])
         coef, *_ = np.linalg.lstsq(basis, y[n_settle:], rcond=None)
@@ -226,17 +236,14 @@ def step_response_error(
     dt = model.opt.timestep
     n = int(round(duration / dt))
     data = mujoco.MjData(model)
+    q_theta, q_alpha, v_theta, v_alpha, motor = _addresses(model)
+    qpos, qvel = data.qpos, data.qvel
     x = np.empty((n + 1, 4))
     x[0] = 0.0
-    data.actuator("motor").ctrl[0] = volts
+    data.ctrl[motor] = volts
     for k in range(n):
         mujoco.mj_step(model, data)
-        x[k + 1] = [
-            data.joint("theta").qpos[0],
-            data.joint("alpha").qpos[0],
-            data.joint("theta").qvel[0],
-            data.joint("alpha").qvel[0],
-        ]
+        x[k + 1] = (qpos[q_theta], qpos[q_alpha], qvel[v_theta], qvel[v_alpha])
     A, B = analytic.theta_alpha_model(params)
     t = np.arange(n + 1) * dt
     _, _, x_ref = signal.lsim((A, B, np.eye(4), np.zeros((4, 1))), np.full(n + 1, volts), t)
