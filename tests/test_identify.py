@@ -47,9 +47,9 @@ def test_replay_of_the_true_rig_reproduces_the_testbed_run_to_round_off(truth_se
 
 
 @pytest.mark.claims
-def test_data_made_by_the_base_model_calibrates_to_it_unchanged(tmp_path):
+def test_data_made_by_the_base_model_calibrates_to_it_unchanged(tmp_path, truth_session):
     base = demo.true_config()  # the base model is the rig that made the data; no noise, its velocity columns
-    t, v, x = _session(base, 6.0)
+    t, v, x = truth_session  # the session of this same config, 6 s
     path = tmp_path / "clean.csv"
     header = "t,voltage,theta,alpha,theta_dot,alpha_dot"
     np.savetxt(path, np.column_stack([t, v, x]), delimiter=",", header=header, comments="")
