@@ -2,7 +2,8 @@
 property, the sat law against solve_ivp, pinned values, and the command end to end.
 
 Short runs: t_final = 3 pi, RMS window [2 pi, 3 pi] (the last half period of a 1 rad/s
-disturbance, after the reaching phase), sample time = integration step = 2e-4 s.
+disturbance, after the reaching phase), sample time = integration step = 2e-4 s. The Table 1-3 ones are the
+quick report's half-step runs (fixture ``short_runs``).
 """
 
 from __future__ import annotations
@@ -47,32 +48,43 @@ def plant():
     return UncertainLinearPlant(A, B, DELTA_A, DELTA_B)
 
 
-def rms_sigma(cfg, disturbances, t_final=T_FINAL, window=WINDOW):
-    ctrl = SlidingModeController(cfg, A, B, S, batch=len(disturbances))
-    traj = simulate_linear(plant(), ctrl, DisturbanceBank(disturbances), X0, t_final)
-    return metrics.rms(traj.signals["sigma"][:, traj.window(*window)]), traj
-
-
 # --------------------------------------------------------------------------- shared short runs
 @pytest.fixture(scope="module")
-def table1():
-    """Sat law, eps in (0.02, 0.2, 2), sinusoidal and sawtooth: {(kind, eps): RMS sigma}."""
-    dists = [d for d in (SIN, SAW) for _ in EPS_VALUES]
-    eps = np.array([e for _ in (SIN, SAW) for e in EPS_VALUES])
-    cfg = ControllerConfig(law="sat", k=K, rho=RHO, eps=eps, sample_time=H)
-    r, _ = rms_sigma(cfg, dists)
-    return {(d.kind, e): float(v) for d, e, v in zip(dists, eps, r, strict=True)}
+def short_runs(quick_report):
+    """RMS of sigma of the short runs of the module docstring: {run name: value}.
+
+    They are the quick report's step-convergence runs (its Table 1 and 2 runs and Table 3's ude2 run at half its
+    step, ``assumptions.step_convergence.runs[].rms_half_step``), which the report runs anyway; made here before
+    from the controller directly, they were the same runs (the same four pinned values below). Checked first: the
+    report ran them with this module's plant, gains, disturbances, step, run length and window, and the
+    definition's Table 2 and 3 runs are eps = 0.02 with the first-order UDE, Table 3 at tau = 1 ms.
+    """
+    _, data = quick_report
+    a, d = data["assumptions"], load_definition("section5")
+    for name, value in (("A", A), ("b", B), ("delta_A", DELTA_A), ("delta_b", DELTA_B), ("s", S), ("x0", X0)):
+        np.testing.assert_array_equal(a[name], value, err_msg=name)
+    assert (a["k"], a["rho"]) == (K, RHO)
+    for dist in (SIN, SAW):
+        assert (a["disturbances"][dist.kind]["kind"], a["disturbances"][dist.kind]["amplitude"]) == (dist.kind, 2.0)
+        assert a["disturbances"][dist.kind]["frequency_rad_s"] == 1.0
+    assert a["sample_time"] / 2 == H and a["integration_step"] / 2 == H
+    assert a["t_final"] == T_FINAL and tuple(a["rms_window"]) == WINDOW
+    assert d["table2"]["eps"] == d["table3"]["eps"] == 0.02 and d["table2"]["ude_order"] == 1
+    assert d["table3"]["tau"] == 1e-3 and d["table3"]["runs"]["ude2"]["ude_order"] == 2
+    return {r["run"]: r["rms_half_step"] for r in a["step_convergence"]["runs"]}
 
 
 @pytest.fixture(scope="module")
-def table2_3():
+def table1(short_runs):
+    """Sat law, eps in (0.02, 0.2, 2), sinusoidal and sawtooth: {(kind, eps): RMS sigma}."""
+    return {(d.kind, e): short_runs[f"sat/{d.kind}/{e:g}"] for d in (SIN, SAW) for e in EPS_VALUES}
+
+
+@pytest.fixture(scope="module")
+def table2_3(short_runs):
     """Proposed law, eps = 0.02: first order with tau in TAU_VALUES (both kinds), second order tau = 1 ms."""
-    dists = [d for d in (SIN, SAW) for _ in TAU_VALUES] + [SIN]
-    tau = np.array([t for _ in (SIN, SAW) for t in TAU_VALUES] + [1e-3])
-    orders = tuple([1] * 6 + [2])
-    cfg = ControllerConfig(law="proposed", k=K, rho=RHO, eps=0.02, tau=tau, ude_order=orders, sample_time=H)
-    r, _ = rms_sigma(cfg, dists)
-    out = {(d.kind, t, o): float(v) for d, t, o, v in zip(dists, tau, orders, r, strict=True)}
+    out = {(d.kind, t, 1): short_runs[f"proposed/table2/{d.kind}/{t:g}"] for d in (SIN, SAW) for t in TAU_VALUES}
+    out[("sinusoidal", 1e-3, 2)] = short_runs["proposed/table3/ude2"]
     return out
 
 
@@ -131,9 +143,11 @@ def test_pinned_rms_values(table1, table2_3):
     """Pinned RMS of sigma from the short runs above (h = 2e-4, t_final = 3 pi, window [2 pi, 3 pi]).
 
     Pins, made on 2026-12-13 by printing the fixtures' values (`print(table1, table2_3)` in this test, run
-    with `pytest -q -n 0 -s tests/test_section5.py::test_pinned_rms_values`). Relative
-    tolerance 1e-6: the runs are deterministic; only BLAS rounding may differ across machines. A
-    failure means the numerics of the controller or plant changed: find out why before re-pinning.
+    with `pytest -q -n 0 -s tests/test_section5.py::test_pinned_rms_values`), when the fixtures ran these runs
+    with the controller directly; the report's runs give the same values (three to the last digit, the ude2 one
+    within 4e-15 relative). Relative tolerance 1e-6: the runs are deterministic; only BLAS rounding may differ
+    across machines. A failure means the numerics of the controller or plant changed, or the report's runs did:
+    find out why before re-pinning.
     """
     pinned = {("sinusoidal", 0.02): PIN_SAT_SIN_002, ("sawtooth", 0.2): PIN_SAT_SAW_02}
     for key, value in pinned.items():
