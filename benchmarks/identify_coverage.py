@@ -31,9 +31,11 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
-
 from udesmc import runtime
+
+runtime.set_process_environment()  # before numpy is loaded: OpenBLAS reads OPENBLAS_NUM_THREADS only then
+
+import numpy as np  # noqa: E402
 
 DRIFT_RAD_S = 0.002
 ALPHA_OFFSET_RAD = 0.01
@@ -117,7 +119,6 @@ def main() -> None:
     parser.add_argument("--kinds", default="demo,messy", help="comma-separated: demo, messy")
     parser.add_argument("--out", type=Path, default=Path("identify_coverage.json"))
     args = parser.parse_args()
-    runtime.set_process_environment()
     out = {kind: run_kind(kind, args.seeds) for kind in args.kinds.split(",")}
     args.out.write_text(json.dumps(out, indent=1))
     for kind, res in out.items():

@@ -41,10 +41,14 @@ import tempfile
 import time
 from pathlib import Path
 
-from udesmc import recording
-from udesmc.testbed.config import TestbedConfig
-from udesmc.testbed.run import run, run_recording
-from udesmc.testbed.scenario import run_scenarios
+from udesmc import runtime
+
+runtime.set_process_environment()  # as the `udesmc` commands, before numpy is loaded (benchmarks/run.py)
+
+from udesmc import recording  # noqa: E402
+from udesmc.testbed.config import TestbedConfig  # noqa: E402
+from udesmc.testbed.run import run, run_recording  # noqa: E402
+from udesmc.testbed.scenario import run_scenarios  # noqa: E402
 
 
 def _cpu() -> float:

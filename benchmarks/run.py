@@ -3,7 +3,9 @@
 The machine is shared and its load changes from second to second, so every
 ratio is taken from timings made back to back in this run (a raw timing, then
 the timing it is compared with), ``--repeats`` times (default 3): the key is
-the median of the pairs' ratios and ``*_pairs`` lists them all. Figures (keys
+the median of the pairs' ratios and ``*_pairs`` lists them all. The process has
+the settings of the ``udesmc`` commands (:func:`udesmc.runtime.set_process_environment`,
+made before numpy is loaded; ``openblas_num_threads`` in bench.json). Figures (keys
 of bench.json):
 
 raw_mujoco_steps_per_s
@@ -90,21 +92,29 @@ import tempfile
 import time
 from pathlib import Path
 
-import mujoco
-import numpy as np
-from mujoco import rollout
-from scipy.integrate import solve_ivp
+from udesmc import runtime
 
-from udesmc import jit
-from udesmc.control import ControllerConfig, SlidingModeController
-from udesmc.plants import UncertainLinearPlant
-from udesmc.reports import package_versions
-from udesmc.scale.montecarlo import FACTORS, sample_factors
-from udesmc.signals import Disturbance, DisturbanceBank
-from udesmc.simulation import kernel, simulate_linear
-from udesmc.simulation.rig import simulate_rig
-from udesmc.testbed.config import TestbedConfig, apply_overrides
-from udesmc.testbed.scenario import build, run_metrics
+# the process settings of the `udesmc` commands (udesmc.cli.main makes them first), before numpy is loaded:
+# OpenBLAS reads OPENBLAS_NUM_THREADS only then. Without it, OpenBLAS's worker thread spins for tens of ms
+# after the simulation's last matrix product and takes a core from Rerun's encoder during the write
+# (rerun_overhead_fraction), a cost that `udesmc run` does not have.
+runtime.set_process_environment()
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from mujoco import rollout  # noqa: E402
+from scipy.integrate import solve_ivp  # noqa: E402
+
+from udesmc import jit  # noqa: E402
+from udesmc.control import ControllerConfig, SlidingModeController  # noqa: E402
+from udesmc.plants import UncertainLinearPlant  # noqa: E402
+from udesmc.reports import package_versions  # noqa: E402
+from udesmc.scale.montecarlo import FACTORS, sample_factors  # noqa: E402
+from udesmc.signals import Disturbance, DisturbanceBank  # noqa: E402
+from udesmc.simulation import kernel, simulate_linear  # noqa: E402
+from udesmc.simulation.rig import simulate_rig  # noqa: E402
+from udesmc.testbed.config import TestbedConfig, apply_overrides  # noqa: E402
+from udesmc.testbed.scenario import build, run_metrics  # noqa: E402
 
 BATCH = 256
 BATCH_T = 0.2  # s per plant in the batch (2000 steps x 256 plants)
