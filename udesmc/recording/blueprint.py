@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -124,18 +125,48 @@ def _y_ranges(runs: list[CheckedRun], plans: list[list[PlannedView]], extra: dic
     return {name: readable_range(lo, hi) for name, (lo, hi) in ranges.items()}
 
 
-def _views_of_run(run: CheckedRun, plan: list[PlannedView], y_ranges: dict):
+# The property archetypes below depend on the run's length, the geometry or a flag only, not on the data:
+# built once per process for each value (their conversion into Arrow is most of a view's cost in Python).
+@lru_cache(maxsize=64)
+def _time_axis(t_end: float):
+    """Return the time axis [0, t_end] with margins of 3 %, so that the labels of the first and last ticks show."""
     import rerun as rr
     import rerun.blueprint as rrb
 
-    # [0, t_end] and a margin of 3 %, so that the labels of the first and last ticks are not cut
-    margin = 0.03 * run.t_end
-    t_axis = rrb.TimeAxis(
+    margin = 0.03 * t_end
+    return rrb.TimeAxis(
         view_range=rr.TimeRange(
             start=rrb.TimeRangeBoundary.absolute(seconds=-margin),
-            end=rrb.TimeRangeBoundary.absolute(seconds=run.t_end + margin),
+            end=rrb.TimeRangeBoundary.absolute(seconds=t_end + margin),
         )
     )
+
+
+@lru_cache(maxsize=2)
+def _legend(visible: bool):
+    import rerun.blueprint as rrb
+
+    return rrb.PlotLegend(corner=rrb.Corner2D.LeftTop, visible=visible)
+
+
+@lru_cache(maxsize=16)
+def _eye_controls(position: tuple, target: tuple):
+    import rerun.blueprint as rrb
+
+    return rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=position, look_target=target, eye_up=(0.0, 0.0, 1.0))
+
+
+@lru_cache(maxsize=1)
+def _line_grid():
+    import rerun.blueprint as rrb
+
+    return rrb.LineGrid3D(visible=True, spacing=0.05)
+
+
+def _views_of_run(run: CheckedRun, plan: list[PlannedView], y_ranges: dict):
+    import rerun.blueprint as rrb
+
+    t_axis = _time_axis(run.t_end)
     designed: list[DesignedView] = []
     rows: dict[str, dict[int, list]] = {}  # group -> column -> (view, share)
     for view in plan:
@@ -146,7 +177,7 @@ def _views_of_run(run: CheckedRun, plan: list[PlannedView], y_ranges: dict):
         else:
             y = y_ranges.get(view.name)
             # a view of one series has its name and unit in the title: no legend over the curve
-            legend = rrb.PlotLegend(corner=rrb.Corner2D.LeftTop, visible=view.drawn > 1)
+            legend = _legend(view.drawn > 1)
             obj = rrb.TimeSeriesView(
                 name=view.name,
                 origin="/",
@@ -225,10 +256,8 @@ def build_blueprint(
                 name=rig_name,
                 origin="/" + run.path("rig"),
                 contents="$origin/**",
-                eye_controls=rrb.EyeControls3D(
-                    kind=rrb.Eye3DKind.Orbital, position=position, look_target=target, eye_up=(0.0, 0.0, 1.0)
-                ),
-                line_grid=rrb.LineGrid3D(visible=True, spacing=0.05),
+                eye_controls=_eye_controls(position, target),
+                line_grid=_line_grid(),
             )
             views.insert(0, DesignedView(run.name, rig_name, "3d", ("/" + run.path("rig") + "/**",), rig))
             left.append(rig)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -122,55 +123,57 @@ def spring_strips(theta: np.ndarray, link_angle: np.ndarray, g: RigGeometry) -> 
 
 def log_static_scene(rec, root: str, g: RigGeometry) -> None:
     """Log the rig's static geometry below the entity ``root`` (static rows only)."""
+    try:
+        parts = _static_scene(g)
+    except TypeError:  # a geometry that cannot be hashed (base_size given as a list): built for this call only
+        parts = _static_scene.__wrapped__(g)
+    for path, archetype in parts:
+        rec.log(f"{root}{path}", archetype, static=True)
+
+
+@lru_cache(maxsize=16)
+def _static_scene(g: RigGeometry) -> tuple[tuple[str, object], ...]:
+    """Return (entity path below the rig root, archetype) of the static geometry, once per process per geometry."""
     import rerun as rr
 
     base_x, base_y, base_z = g.base_size
-    rec.log(root, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    rec.log(
-        f"{root}/base",
-        rr.Boxes3D(
-            half_sizes=[[base_x / 2, base_y / 2, base_z / 2]],
-            centers=[[0.0, 0.0, base_z / 2]],
-            colors=[[90, 90, 105]],
-            fill_mode="solid",
-        ),
-        static=True,
-    )
-    rec.log(
-        f"{root}/chassis",
-        rr.Cylinders3D(
-            lengths=[g.chassis_height],
-            radii=[g.chassis_radius],
-            centers=[[0.0, 0.0, base_z + g.chassis_height / 2]],
-            colors=[[170, 170, 180]],
-            fill_mode="solid",
-        ),
-        static=True,
-    )
-    rec.log(
-        f"{root}/link",
-        rr.Boxes3D(
-            half_sizes=[[g.link_length / 2, g.link_width / 2, g.link_thickness / 2]],
-            centers=[[g.link_length / 2, 0.0, g.pivot_height]],
-            colors=[[220, 70, 40]],
-            fill_mode="solid",
-        ),
-        static=True,
-    )
     # Anchor points as static children: they turn with their parent's transform, which
     # also makes the chassis's rotation visible (a cylinder turning about its axis is not).
     d, r, z = g.hub_anchor_distance, g.fixed_offset, g.pivot_height
-    rec.log(
-        f"{root}/chassis/anchors",
-        rr.Points3D([[d, r, z], [d, -r, z]], radii=[0.004], colors=[[240, 200, 40]]),
-        static=True,
+    return (
+        ("", rr.ViewCoordinates.RIGHT_HAND_Z_UP),
+        (
+            "/base",
+            rr.Boxes3D(
+                half_sizes=[[base_x / 2, base_y / 2, base_z / 2]],
+                centers=[[0.0, 0.0, base_z / 2]],
+                colors=[[90, 90, 105]],
+                fill_mode="solid",
+            ),
+        ),
+        (
+            "/chassis",
+            rr.Cylinders3D(
+                lengths=[g.chassis_height],
+                radii=[g.chassis_radius],
+                centers=[[0.0, 0.0, base_z + g.chassis_height / 2]],
+                colors=[[170, 170, 180]],
+                fill_mode="solid",
+            ),
+        ),
+        (
+            "/link",
+            rr.Boxes3D(
+                half_sizes=[[g.link_length / 2, g.link_width / 2, g.link_thickness / 2]],
+                centers=[[g.link_length / 2, 0.0, g.pivot_height]],
+                colors=[[220, 70, 40]],
+                fill_mode="solid",
+            ),
+        ),
+        ("/chassis/anchors", rr.Points3D([[d, r, z], [d, -r, z]], radii=[0.004], colors=[[240, 200, 40]])),
+        ("/link/anchor", rr.Points3D([[g.arm_anchor_distance, 0.0, z]], radii=[0.004], colors=[[240, 200, 40]])),
+        ("/springs", rr.LineStrips3D.from_fields(radii=[0.002], colors=[[240, 200, 40]])),
     )
-    rec.log(
-        f"{root}/link/anchor",
-        rr.Points3D([[g.arm_anchor_distance, 0.0, z]], radii=[0.004], colors=[[240, 200, 40]]),
-        static=True,
-    )
-    rec.log(f"{root}/springs", rr.LineStrips3D.from_fields(radii=[0.002], colors=[[240, 200, 40]]), static=True)
 
 
 def send_scene(

@@ -17,6 +17,7 @@ Arrow record batch (:mod:`udesmc.recording.columns`), the branch as
 from __future__ import annotations
 
 from collections.abc import Mapping
+from functools import lru_cache
 from time import perf_counter as _now
 
 import numpy as np
@@ -78,47 +79,35 @@ class RunLogger:
         return self.hidden
 
     def _style(self, key: str) -> None:
-        import rerun as rr
-
-        path = self.run.path(key)
         if key in STATES:
-            labels = STATES[key]
-            values = list(labels)
-            self.rec.log(
-                path,
-                rr.StateConfiguration(
-                    values=values, labels=[labels[v][0] for v in values], colors=[labels[v][1] for v in values]
-                ),
-                static=True,
-            )
+            self.rec.log(self.run.path(key), _state_style(key), static=True)
             return
         spec = SERIES.get(key)
-        color = spec.color if spec else (23, 190, 207)
-        step = spec.step if spec else False
         self.rec.log(
-            path,
-            rr.SeriesLines(
-                colors=[color],
-                names=[series_label(key, self.run.run.units)],
-                widths=[spec.width if spec else 1.5],
-                interpolation_mode=rr.components.InterpolationMode.StepAfter if step else None,
+            self.run.path(key),
+            _series_style(
+                spec.color if spec else (23, 190, 207),
+                series_label(key, self.run.run.units),
+                spec.width if spec else 1.5,
+                spec.step if spec else False,
             ),
             static=True,
         )
 
     def start(self, text: str) -> None:
         """Log the static parts: styles, the limit lines, the scene's geometry, the description."""
-        import rerun as rr
-
         for key in self.keys:
             if key not in self.hidden:
                 self._style(key)
-        for key, values in self.extra_series().items():
+        extra = self.extra_series()
+        for key in extra:
             self._style(key)
-            self.rec.send_columns(
-                self.run.path(key),
-                indexes=[rr.TimeColumn(TIMELINE, duration=[0.0, self.run.t_end])],
-                columns=rr.Scalars.columns(scalars=values),
+        if extra:  # the limit lines, both in one batch
+            self.rec.send_record_batch(
+                columns.batch(
+                    [columns.time_field(TIMELINE)] + [columns.scalar_field(self.run.path(k)) for k in extra],
+                    [columns.time_array(np.array([0.0, self.run.t_end]))] + [pa.array(v) for v in extra.values()],
+                )
             )
         if self.run.theta is not None:
             log_static_scene(self.rec, self.run.path("rig"), self.run.run.geometry)
@@ -231,6 +220,35 @@ class RunLogger:
             guide=r.guide,
             live=self.live and metrics is None,
         )
+
+
+@lru_cache(maxsize=16)
+def _state_style(key: str):
+    """Return the :class:`rerun.StateConfiguration` of the state series ``key`` (its labelled values in STATES)."""
+    import rerun as rr
+
+    labels = STATES[key]
+    values = list(labels)
+    return rr.StateConfiguration(
+        values=values, labels=[labels[v][0] for v in values], colors=[labels[v][1] for v in values]
+    )
+
+
+@lru_cache(maxsize=512)
+def _series_style(color: tuple[int, int, int], name: str, width: float, step: bool):
+    """Return the :class:`rerun.SeriesLines` of one series, built once per process for each style.
+
+    The styles depend on the catalog only (not on a run's data): a process writing several
+    recordings converts each into Arrow once (a conversion costs about as much as its logging).
+    """
+    import rerun as rr
+
+    return rr.SeriesLines(
+        colors=[color],
+        names=[name],
+        widths=[width],
+        interpolation_mode=rr.components.InterpolationMode.StepAfter if step else None,
+    )
 
 
 def _twin(key: str) -> str:
