@@ -12,13 +12,15 @@ Markers (pyproject.toml): ``pytest -q`` leaves out ``slow`` (the claims that nee
 ``notebook`` and ``compiled``; ``pytest -m claims`` runs every README claim, the slow full runs included;
 ``pytest -m compiled`` the tests of the compiled (numba) path, which `.ci/run` runs after the default run.
 
-The compiled path. Outside the tests marked ``compiled``, every run of the session (and of the commands it
-starts as child processes) takes the numpy path: ``UDESMC_JIT=0`` unless the shell sets it. The two paths give
-the same numbers (what the ``compiled`` tests show, counting the compiled body's calls), and on a cold numba
-cache each compiled variant of the loop costs 20-40 CPU-s of compilation against the 10 % that it saves the
-default run's simulations. A test marked ``compiled`` runs with the compiled path on (``UDESMC_JIT=1``) and
-waits for another process's compilation rather than taking the numpy path meanwhile (``UDESMC_JIT_WAIT=1``);
-it is skipped where numba is not installed.
+The compiled path. In a run whose mark expression leaves out ``compiled`` (the default ``pytest -q``), every
+run of the session (and of the commands it starts as child processes) takes the numpy path: ``UDESMC_JIT=0``
+unless the shell sets it. A run that selects other markers (``pytest -m claims``, whose slow full runs are the
+commands as users run them, or ``pytest -m compiled``) keeps the commands' default, the compiled path. The two
+paths give the same numbers (what the ``compiled`` tests show, counting the compiled body's calls), and on a
+cold numba cache each compiled variant of the loop costs 20-40 CPU-s of compilation against the 10 % that it
+saves the default run's simulations. A test marked ``compiled`` runs with the compiled path on
+(``UDESMC_JIT=1``) and waits for another process's compilation rather than taking the numpy path meanwhile
+(``UDESMC_JIT_WAIT=1``); it is skipped where numba is not installed.
 """
 
 import importlib.util
@@ -32,8 +34,6 @@ import pytest  # noqa: E402
 
 from udesmc import jit  # noqa: E402
 
-os.environ.setdefault(jit.ENV_SWITCH, "0")  # the session's runs take the numpy path (see the module's docstring)
-
 #: the group of the tests that use the session's quick chatter study
 QUICK_STUDY_GROUP = "quick_study"
 
@@ -43,10 +43,12 @@ PER_TEST_GROUPS = ("tests/test_output_faults.py",)
 
 
 def pytest_configure(config):
-    """MuJoCo's log off in every test process."""
+    """MuJoCo's log off in every test process; the default run's runs on the numpy path."""
     from udesmc.rig.builder import quiet_mujoco_log
 
     quiet_mujoco_log()  # as the commands do: no MUJOCO_LOG.TXT from the tests' own runs (and their forks)
+    if "not compiled" in (config.option.markexpr or ""):  # the default run (addopts), or one that says so
+        os.environ.setdefault(jit.ENV_SWITCH, "0")
 
 
 @pytest.fixture(autouse=True)
