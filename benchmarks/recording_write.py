@@ -55,7 +55,7 @@ print(time.perf_counter() - t)
 def _default_loop():
     """(config, loop) of the default ``udesmc run`` as ``bench_single`` of benchmarks/run.py times it."""
     from udesmc import jit
-    from udesmc.simulation.rig import simulate_rig
+    from udesmc.simulation.rig import simulate_parts
     from udesmc.testbed.config import TestbedConfig
     from udesmc.testbed.scenario import build
 
@@ -64,15 +64,7 @@ def _default_loop():
     parts = build([cfg], stepping="loop")
 
     def loop():
-        return simulate_rig(
-            parts.plant,
-            parts.controller,
-            parts.sensors,
-            parts.disturbance,
-            cfg.run.t_final,
-            nominal=parts.design.nominal,
-            reference_model=parts.reference_model,
-        )
+        return simulate_parts(parts, cfg.run.t_final)
 
     loop()  # compiles or loads the compiled loop, outside the timings
     return cfg, loop

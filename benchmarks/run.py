@@ -112,7 +112,7 @@ from udesmc.reports import package_versions  # noqa: E402
 from udesmc.scale.montecarlo import FACTORS, sample_factors  # noqa: E402
 from udesmc.signals import Disturbance, DisturbanceBank  # noqa: E402
 from udesmc.simulation import kernel, simulate_linear  # noqa: E402
-from udesmc.simulation.rig import simulate_rig  # noqa: E402
+from udesmc.simulation.rig import simulate_parts  # noqa: E402
 from udesmc.testbed.config import TestbedConfig, apply_overrides  # noqa: E402
 from udesmc.testbed.scenario import build, run_metrics  # noqa: E402
 
@@ -215,13 +215,11 @@ def bench_single(repeats):
     cfg = TestbedConfig()
     t_final = cfg.run.t_final
     parts = build([cfg], stepping="loop")
-    plant, ctrl, sens, dist, des = parts.plant, parts.controller, parts.sensors, parts.disturbance, parts.design
+    plant, ctrl, sens = parts.plant, parts.controller, parts.sensors
     K = int(round(t_final / cfg.controller.sample_time))
 
     def loop():
-        return simulate_rig(
-            plant, ctrl, sens, dist, t_final, nominal=des.nominal, reference_model=parts.reference_model
-        )
+        return simulate_parts(parts, t_final)
 
     compiled = kernel.compiled_body(plant, sens, parts.reference_model, ctrl)
     loop()  # compiles or loads the compiled loop, outside the timings
@@ -275,15 +273,7 @@ def bench_batched(repeats):
     engines = {"auto": build(cfgs), "rollout": build(cfgs, stepping="rollout")}
 
     def run(parts):
-        return simulate_rig(
-            parts.plant,
-            parts.controller,
-            parts.sensors,
-            parts.disturbance,
-            BATCH_T,
-            nominal=parts.design.nominal,
-            reference_model=parts.reference_model,
-        )
+        return simulate_parts(parts, BATCH_T)
 
     times = {name: [] for name in engines}
     ratios = {name: [] for name in engines}
@@ -468,15 +458,7 @@ def bench_scaling(out_png, sizes=SCALING_N, t_final=SCALING_T):
             parts = build(cfgs, stepping=engine)
 
             def run(parts=parts):  # called within this iteration; the default binds this iteration's parts
-                return simulate_rig(
-                    parts.plant,
-                    parts.controller,
-                    parts.sensors,
-                    parts.disturbance,
-                    t_final,
-                    nominal=parts.design.nominal,
-                    reference_model=parts.reference_model,
-                )
+                return simulate_parts(parts, t_final)
 
             run() if n <= 64 else None  # warm (compiled code, thread pool) outside the timing
             t_raw, _, _, _ = timed(raw, 1)

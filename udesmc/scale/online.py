@@ -18,13 +18,10 @@ runs it this way.
 
 from __future__ import annotations
 
-from typing import cast
-
 import numpy as np
 
 from udesmc import metrics
-from udesmc.plants import Plant
-from udesmc.simulation.rig import simulate_rig
+from udesmc.simulation.rig import simulate_parts
 from udesmc.testbed import scenario
 from udesmc.testbed.results import RunMetrics, TrackingRMS
 
@@ -121,23 +118,12 @@ class OnlineMetrics:
 def run_online(configs, stepping: str = "auto", base_dir=None) -> list[RunMetrics]:
     """Run the configs as one batch keeping no trajectory; the metrics of each run."""
     parts = scenario.build(configs, stepping=stepping, base_dir=base_dir)
-    plant = cast(Plant, parts.plant)  # Assembly.plant is typed object; build() always puts a Plant there
     cfg = configs[0]
     samples = int(round(cfg.run.t_final / cfg.controller.sample_time)) + 1
     acc = OnlineMetrics(len(configs), np.arange(samples) * cfg.controller.sample_time)
     try:
-        simulate_rig(
-            plant,
-            parts.controller,
-            parts.sensors,
-            parts.disturbance,
-            cfg.run.t_final,
-            nominal=parts.design.nominal,
-            reference_model=parts.reference_model,
-            delay_samples=cfg.plant.computation_delay_samples,
-            record=(),
-            on_block=acc,
-        )
+        delay = cfg.plant.computation_delay_samples
+        simulate_parts(parts, cfg.run.t_final, delay_samples=delay, record=(), on_block=acc)
     finally:
-        plant.close()
+        parts.plant.close()
     return acc.result()

@@ -24,7 +24,7 @@ from udesmc.rig.parameters import RigParameters
 from udesmc.simulation.loop import closed_loop
 from udesmc.simulation.trajectory import Trajectory
 
-__all__ = ["lumped_uncertainty", "simulate_rig"]
+__all__ = ["lumped_uncertainty", "simulate_parts", "simulate_rig"]
 
 
 def simulate_rig(
@@ -115,6 +115,24 @@ def simulate_rig(
     if traj.x.shape[1] == traj.t.size and traj.u.shape[1] == traj.t.size:
         _derive(traj, _applied(traj.u, 0, traj.u.shape[1], delay_samples), plant, nominal, models)
     return traj
+
+
+def simulate_parts(parts, t_final: float, **options) -> Trajectory:
+    """Run :func:`simulate_rig` on the parts of a batch (a :class:`udesmc.testbed.scenario.Assembly`).
+
+    ``parts`` holds ``plant``, ``controller``, ``sensors``, ``disturbance``, ``reference_model`` and ``design``
+    (whose ``nominal`` parameters the loop reports in); ``options`` are :func:`simulate_rig`'s other keywords.
+    """
+    return simulate_rig(
+        parts.plant,
+        parts.controller,
+        parts.sensors,
+        parts.disturbance,
+        t_final,
+        nominal=parts.design.nominal,
+        reference_model=parts.reference_model,
+        **options,
+    )
 
 
 def _applied(u: np.ndarray, c0: int, c1: int, delay: int) -> np.ndarray:

@@ -27,7 +27,7 @@ from udesmc.rig.options import ModelOptions
 from udesmc.rig.parameters import RigParameters
 from udesmc.sensors import Sensors
 from udesmc.signals import Disturbance, DisturbanceBank, Reference, ReferenceModel, reference_model
-from udesmc.simulation.rig import simulate_rig
+from udesmc.simulation.rig import simulate_parts
 from udesmc.simulation.trajectory import Trajectory
 from udesmc.testbed.config import TestbedConfig, section_keys
 from udesmc.testbed.results import ChatterMetrics, ResponseMetrics, RunMetrics, ScenarioResult, TrackingRMS
@@ -251,18 +251,9 @@ def run_scenarios(
     """
     parts = build(configs, engine, stepping, base_dir)
     try:
-        traj = simulate_rig(
-            parts.plant,
-            parts.controller,
-            parts.sensors,
-            parts.disturbance,
-            configs[0].run.t_final,
-            nominal=parts.design.nominal,
-            reference_model=parts.reference_model,
-            progress=progress,
-            delay_samples=configs[0].plant.computation_delay_samples,
-            on_block=on_block,
-        )
+        cfg = configs[0]
+        delay = cfg.plant.computation_delay_samples
+        traj = simulate_parts(parts, cfg.run.t_final, progress=progress, delay_samples=delay, on_block=on_block)
     finally:
         parts.plant.close()
     limit = configs[0].plant.voltage_limit or None
