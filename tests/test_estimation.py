@@ -273,13 +273,8 @@ def test_law_plus_estimator_splits_only_on_an_estimator_name():
 
 
 # --------------------------------------------------------------------------- compiled = numpy
-@pytest.fixture
-def wait_for_compilation(monkeypatch):
-    monkeypatch.setenv(jit.ENV_WAIT, "1")
-
-
 @pytest.mark.compiled
-def test_compiled_loop_behind_an_estimator_equals_the_numpy_path(wait_for_compilation):
+def test_compiled_loop_behind_an_estimator_equals_the_numpy_path():
     # the MuJoCo engine: the compiled loop steps MuJoCo's rig (the analytic engine of RIG has no compiled body)
     cfg = _cfg("controller.law=proposed", "controller.estimator=kalman", "plant.engine=mujoco", t_final=0.5)
     before = kernel.runs()[0]
@@ -302,7 +297,7 @@ def _estimator_body(st, ys, us, out):
 
 @pytest.mark.compiled
 @pytest.mark.parametrize("kind", ["eso", "levant"])
-def test_compiled_estimator_kernels_equal_the_numpy_kernels(kind, wait_for_compilation):
+def test_compiled_estimator_kernels_equal_the_numpy_kernels(kind):
     """The estimator's kernels alone, compiled and in numpy, on the same measurements (per-element gains)."""
     rng = np.random.default_rng(3)
     T = analytic.phase_variable_transform(NOMINAL)

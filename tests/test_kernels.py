@@ -36,13 +36,6 @@ numba = pytest.importorskip("numba", reason="the compiled path needs the extra u
 SHORT = ["run.t_final=0.2"]
 
 
-@pytest.fixture(autouse=True)
-def wait_for_the_compiled_path(monkeypatch):
-    """These tests compare the compiled path with the numpy path, so a run here waits for another
-    process's compilation instead of taking the numpy path meanwhile (jit.claim_first_use)."""
-    monkeypatch.setenv(jit.ENV_WAIT, "1")
-
-
 TOL = 1e-12
 
 

@@ -50,17 +50,14 @@ def test_the_default_run_writes_a_3_4_mb_recording_with_series_at_1000_hz_and_th
 
 @pytest.mark.claims
 @pytest.mark.compiled
-def test_the_compiled_loop_and_the_numpy_path_give_the_same_run_to_the_bit(tmp_path, monkeypatch):
+def test_the_compiled_loop_and_the_numpy_path_give_the_same_run_to_the_bit(tmp_path):
     """README (speed): the compiled loop's numbers are the numpy path's to the bit. `udesmc run` (1 s of the default
     scenario, 10 001 samples; its summary has the same metrics set, and the same ones None, as a 2 s run) once
     compiled (waiting for the compilation if another process holds it) and once with the compiled path off: every
     metric of summary.json and every recorded sample of tracking/y and control/voltage equal.
     (That the compiled body is really the one that ran is the kernel tests' job: they count its calls.)"""
-    if not jit.available():
-        pytest.skip("numba is not installed: there is no compiled path")
     from udesmc.recording import read_scalars
 
-    monkeypatch.setenv(jit.ENV_WAIT, "1")
     short = ["--set", "run.t_final=1"]
     assert main(["run", *short, "--out", str(tmp_path / "compiled")]) == 0
     with jit.disabled():

@@ -33,12 +33,6 @@ CONTROLLERS = tuple(registry.BUILTIN)
 PAIRS = [(p, c) for p in RIG_PLANTS for c in CONTROLLERS] + [(p, law) for p in SEC5_PLANTS for law in laws.LAWS]
 
 
-@pytest.fixture(autouse=True)
-def wait_for_the_compiled_path(monkeypatch):
-    """A run here waits for another process's compilation instead of taking the numpy path meanwhile."""
-    monkeypatch.setenv(jit.ENV_WAIT, "1")
-
-
 def test_the_registry_holds_the_four_plants_and_the_engines_are_the_rig_plants():
     assert set(plants.ALL_PLANTS) == {"sec5_linear", "sec5_lagged", "mujoco", "analytic"}
     assert plants.ENGINES == ("mujoco", "analytic") == tuple(RIG_PLANTS)
@@ -128,9 +122,8 @@ def test_every_registered_plant_and_controller_run_the_same_on_the_compiled_loop
         before = kernel.runs()[0]
         other = run()[2]
     expected = PLANTS[plant].compiled and law in laws.LAWS
-    if jit.available():
-        assert (body is not None) == expected, f"registry: compiled={PLANTS[plant].compiled} for {plant!r}"
-        ran = kernel.runs()[0] - before
-        assert (ran > 0) == expected, f"the compiled body ran {ran} half-samples; the registry expects {expected}"
+    assert (body is not None) == expected, f"registry: compiled={PLANTS[plant].compiled} for {plant!r}"
+    ran = kernel.runs()[0] - before
+    assert (ran > 0) == expected, f"the compiled body ran {ran} half-samples; the registry expects {expected}"
     assert np.all(np.isfinite(numpy_path.x))
     assert_same_trajectory(numpy_path, other)
