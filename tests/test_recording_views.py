@@ -194,11 +194,10 @@ def test_streamed_run_reads_back_the_same_entities_as_the_file(tmp_path):
         written = read_recording_summary(tmp_path / "out" / "run.rrd")
         _wait_until_saved(saved, written)  # the server has written every row it received
     finally:
-        os.killpg(server.pid, signal.SIGINT)
-        try:
-            server.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            os.killpg(server.pid, signal.SIGKILL)
+        # the server's file already holds every row (or the test has failed): nothing is left to flush, and a
+        # SIGINT sometimes leaves it running until a timeout (20 s of an idle test worker in 2 of 3 suite runs)
+        os.killpg(server.pid, signal.SIGKILL)
+        server.wait()
     file = tmp_path / "out" / "run.rrd"
     streamed, written = read_recording_summary(saved), read_recording_summary(file)
     assert streamed == written
