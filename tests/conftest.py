@@ -5,8 +5,10 @@ The suite runs on every core with pytest-xdist (``-n auto --dist loadgroup`` in 
 ``-n 0`` runs it in one process). Each test joins a group that one worker runs: the tests of one file
 together, so that a module's fixtures are made once, and every test of the shared quick chatter study
 (``tests/chatter/conftest.py``) in one group, so that the study runs once; the tests of the files in
-``PER_TEST_GROUPS`` each in a group of its own. xdist hands out the groups in collection order, and the
-quick chatter study (the longest group) comes first.
+``PER_TEST_GROUPS`` each in a group of its own. xdist hands out the groups in collection order
+(``--no-loadscope-reorder``: its own order, by number of tests, left the longest files to the end, and one
+worker idle while the other finished them), and the collection is sorted longest group first
+(:data:`GROUP_SECONDS`), so that the short groups fill in at the end.
 
 Markers (pyproject.toml): ``pytest -q`` leaves out ``slow`` (the claims that need a command's full run),
 ``notebook`` and ``compiled``; ``pytest -m claims`` runs every README claim, the slow full runs included;
@@ -85,13 +87,46 @@ def assert_same_trajectory():
     return _assert_same_trajectory
 
 
+#: seconds of one test worker per group, for the order in which xdist hands the groups out (longest first); a
+#: scheduling hint only, which decides nothing about what runs. Per file, from `pytest -q --durations=0` on
+#: 2026-12-20 (2 workers, 2 cores), the quick chatter study with the tests that use it; a group not listed
+#: counts 0 and keeps its place in the collection after the listed ones.
+GROUP_SECONDS = {
+    QUICK_STUDY_GROUP: 55,
+    "tests/test_output_faults.py": 18,
+    "tests/test_identify.py": 18,
+    "tests/test_section5.py": 18,
+    "tests/test_claims_estimation.py": 16,
+    "tests/test_cli_testbed.py": 14,
+    "tests/interop/test_gym_env.py": 11,
+    "tests/test_estimation.py": 10,
+    "tests/test_control.py": 9,
+    "tests/test_compare.py": 8,
+    "tests/test_readme.py": 6,
+    "tests/scale/test_sweep.py": 6,
+    "tests/test_testbed.py": 6,
+    "tests/interop/test_gym_vector.py": 5,
+    "tests/scale/test_batched.py": 5,
+    "tests/chatter/test_chatter_fronts.py": 5,
+    "tests/test_bad_input.py": 5,
+    "tests/test_docs_site.py": 5,
+    "tests/scale/test_montecarlo.py": 4,
+    "tests/model/test_validation.py": 4,
+    "tests/test_plugins.py": 4,
+    "tests/interop/test_describing_function_crosscheck.py": 4,
+}
+
+
 def _file(item) -> str:
     return item.nodeid.split("::")[0]
 
 
+def _group(item) -> str:
+    return QUICK_STUDY_GROUP if "quick_study" in getattr(item, "fixturenames", ()) else _file(item)
+
+
 def pytest_collection_modifyitems(config, items):
-    items.sort(key=lambda item: "quick_study" not in getattr(item, "fixturenames", ()))  # stable: the study first
+    items.sort(key=lambda item: -GROUP_SECONDS.get(_group(item), 0))  # stable: collection order within a weight
     for item in items:
-        uses_study = "quick_study" in getattr(item, "fixturenames", ())
-        group = QUICK_STUDY_GROUP if uses_study else _file(item)
+        group = _group(item)
         item.add_marker(pytest.mark.xdist_group(item.nodeid if group in PER_TEST_GROUPS else group))
