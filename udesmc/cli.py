@@ -108,6 +108,9 @@ def _run(args) -> int:
 
 
 def _montecarlo(args) -> int:
+    from udesmc.scale.sampling import check_sampling
+
+    check_sampling(args.n, args.seed, args.sampling)  # refused before the study's imports (scipy.stats, MuJoCo)
     for path in _call(
         "udesmc.scale.montecarlo:montecarlo",
         n=args.n,

@@ -49,6 +49,7 @@ from udesmc.parallel import map_or_serial
 from udesmc.plants.rig import loop_compiles
 from udesmc.reports import locked_output
 from udesmc.scale import online
+from udesmc.scale.sampling import MAX_PLANTS, SAMPLINGS, check_sampling
 from udesmc.testbed import config as cfgmod
 from udesmc.testbed.scenario import run_scenarios
 
@@ -80,7 +81,6 @@ __all__ = [
 #: the parameters scaled by the uncertainty set, and its bound (defined with the plant config)
 FACTORS = cfgmod.UNCERTAINTY_FACTORS
 UNCERTAINTY = cfgmod.UNCERTAINTY_BOUND
-SAMPLINGS = ("lhs", "random")
 #: the built-in names --controller takes; a user class is "package.module:Class" or "path/to/file.py:Class"
 CONTROLLERS = tuple(BUILTIN)
 DEFAULT_CONTROLLERS = ("proposed", "sat")
@@ -93,8 +93,6 @@ MEMORY_BUDGET_BYTES = 1 << 30
 BYTES_PER_PLANT_SAMPLE = 384
 #: keep every TRACE_STRIDE-th sample of the traces when trajectories are kept
 TRACE_STRIDE = 10
-#: most plants of one study (--n): montecarlo.json keeps every plant's factors and metrics (about 1 kB each)
-MAX_PLANTS = 100_000
 
 #: metric name -> (path in the run_metrics dict, label with unit) for the report
 METRICS = {
@@ -144,10 +142,7 @@ def sample_factors(
     n: int, seed: int, sampling: str = "lhs", factors=FACTORS, uncertainty: float = UNCERTAINTY
 ) -> np.ndarray:
     """(n, len(factors)) scale factors, uniform in [1 - u, 1 + u] per factor, seeded."""
-    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
-        raise errors.ConfigError(f"--seed = {seed!r} is not allowed; allowed: an integer >= 0")
-    errors.integer("--n", n, 1, MAX_PLANTS)
-    errors.choice("sampling", sampling, SAMPLINGS)
+    check_sampling(n, seed, sampling)
     if not 0 < uncertainty < 1:
         raise errors.ConfigError(f"uncertainty = {uncertainty!r} is not allowed; allowed: 0 < u < 1")
     d = len(factors)
