@@ -166,12 +166,17 @@ class ReportWriter:
         self._files[name] = buf.getvalue()
 
     def figure(self, name: str, fig) -> None:
-        """Add a PNG member from a matplotlib figure (which is closed)."""
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-        self._files[name] = buf.getvalue()
+        """Add a PNG member from a matplotlib figure (which is closed), cut to the box of ``bbox_inches="tight"``."""
         import matplotlib.pyplot as plt
 
+        # "tight"'s box at the PNG's dpi without the draw it makes first (same bytes); a layout engine needs that draw
+        box, dpi, fig.dpi = "tight", fig.dpi, 110
+        if fig.get_layout_engine() is None:
+            box = fig.get_tightbbox(fig.canvas.get_renderer()).padded(plt.rcParams["savefig.pad_inches"])
+        fig.dpi = dpi
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=110, bbox_inches=box)
+        self._files[name] = buf.getvalue()
         plt.close(fig)
 
     def commit(self) -> list[Path]:
