@@ -210,6 +210,8 @@ def fmt_value(value) -> str:
 
 def positive(name: str, value, *, allow_zero: bool = False) -> np.ndarray | float:
     """Return ``value`` if it is finite and > 0 (>= 0 with ``allow_zero``) everywhere."""
+    if type(value) is float and math.isfinite(value) and (value >= 0.0 if allow_zero else value > 0.0):
+        return value  # a plain float that passes (most calls): what the array path returns, without the array
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
@@ -223,6 +225,8 @@ def positive(name: str, value, *, allow_zero: bool = False) -> np.ndarray | floa
 
 def finite(name: str, value) -> np.ndarray | float:
     """Return ``value`` if every entry is a finite real number."""
+    if type(value) is float and math.isfinite(value):
+        return value  # a plain float that passes: what the array path returns, without the array
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):

@@ -115,11 +115,11 @@ class RigParameters:
     input_gain: float = 1.0
 
     def __post_init__(self):
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            positive(f.name, value, allow_zero=f.name in _MAY_BE_ZERO)
-            if f.name in _EFFICIENCIES and value > 1.0:
-                raise ConfigError(f"{f.name} = {value!r} is not allowed; allowed: 0 < {f.name} <= 1")
+        for name in _FIELD_NAMES:
+            value = getattr(self, name)
+            positive(name, value, allow_zero=name in _MAY_BE_ZERO)
+            if name in _EFFICIENCIES and value > 1.0:
+                raise ConfigError(f"{name} = {value!r} is not allowed; allowed: 0 < {name} <= 1")
         # The link's centre of mass sits at half its length; its own inertia about
         # the centre of mass must stay positive (builder, explicit inertial).
         if self.link_mass * (self.link_length / 2) ** 2 >= self.link_inertia:
@@ -220,6 +220,10 @@ class RigParameters:
         L, F_r, K = self.spring_free_length, self.spring_initial_tension, self.spring_rate
         D = r**2 + (R - d) ** 2
         return 2 * R / D**1.5 * (D * d - R * r**2) * F_r + 2 * R / D**1.5 * (D**1.5 * d - D * L * d + R * r**2 * L) * K
+
+
+#: the fields in declaration order, the order __post_init__ checks them in
+_FIELD_NAMES = tuple(f.name for f in dataclasses.fields(RigParameters))
 
 
 def disturbance_torque_per_volt(params: RigParameters | None = None) -> float:
