@@ -13,6 +13,7 @@ from gymnasium import spaces
 from udesmc import errors
 from udesmc.gym import common
 from udesmc.gym.common import DEFAULT_CONTROL_RATE_HZ, DU_WEIGHT, NEVER_LAST, VOLTAGE_BOUND, WARNING_STRIDE
+from udesmc.plants.rig import AnalyticRig, MujocoRig
 from udesmc.simulation.core import BLOCK, LoopCore
 from udesmc.simulation.kernel import Held
 from udesmc.testbed import config as cfgmod
@@ -163,7 +164,10 @@ class RotaryFlexibleJointEnv(gymnasium.Env):
         self._core: LoopCore | None = None
         self._episode: cfgmod.TestbedConfig | None = None
         self._render = None
-        scenario.build([config]).plant.close()  # every setting checked now, not at the first reset
+        # every setting checked now, not at the first reset; the plant is kept for the episodes (a reset
+        # builds a new one only for another engine or model: a drawn uncertainty replaces its model)
+        self._plant: MujocoRig | AnalyticRig | None = scenario.build([config]).plant
+        self._rig: tuple | None = self._rig_of(config)
 
     # ------------------------------------------------------------------ episodes
     @property
@@ -189,8 +193,14 @@ class RotaryFlexibleJointEnv(gymnasium.Env):
         common.check_reset_options(options)
         episode = common.episode_config(self.config, options, self.np_random, self.uncertainty, self.random_reference)
         if self._parts is None or episode != self._episode:
-            self._close_plant()
-            self._parts = scenario.build([episode])
+            if self._rig != self._rig_of(episode):
+                self._close_plant()
+            try:
+                self._parts = scenario.build([episode], plant=self._plant)
+            except BaseException:  # the kept plant may hold part of the episode's models: build anew next time
+                self._close_plant()
+                raise
+            self._plant, self._rig = self._parts.plant, self._rig_of(episode)
             self._episode = episode
             parts = self._parts
             self._core = LoopCore(
@@ -292,10 +302,15 @@ class RotaryFlexibleJointEnv(gymnasium.Env):
         renderer.update_scene(data, camera="overview")
         return renderer.render()
 
+    @staticmethod
+    def _rig_of(config: cfgmod.TestbedConfig):
+        """Return what a built plant is made for besides its true parameters: the engine and the model options."""
+        return config.plant.engine, config.plant.model
+
     def _close_plant(self) -> None:
-        if self._parts is not None:
-            self._parts.plant.close()
-            self._parts = self._core = None
+        if self._plant is not None:
+            self._plant.close()
+        self._plant = self._rig = self._parts = self._core = None
 
     def close(self):
         """Release the plant and the renderer."""

@@ -177,13 +177,19 @@ def controller_context(configs: list[TestbedConfig], reference) -> ControllerCon
 
 
 def build(
-    configs: list[TestbedConfig], engine: str | None = None, stepping: str = "auto", base_dir: str | Path | None = None
+    configs: list[TestbedConfig],
+    engine: str | None = None,
+    stepping: str = "auto",
+    base_dir: str | Path | None = None,
+    plant=None,
 ) -> Assembly:
     """Assemble the :class:`Assembly` of a batch of configs.
 
     ``stepping`` selects how a MuJoCo batch is advanced (see :class:`udesmc.plants.rig.MujocoRig`);
     ``base_dir`` is where a ``file.py:Class`` controller is looked for after the
-    working directory (the folder of the config file).
+    working directory (the folder of the config file). ``plant``: an earlier assembly's plant of as many
+    configs with the same engine and ``plant.model``, reused (elements with other true parameters get
+    them by ``set_parameters``); reset it before stepping it.
     """
     if not configs:
         raise errors.ConfigError("configs = [] is not allowed; allowed: at least one config")
@@ -210,7 +216,12 @@ def build(
     engine = engine or cfg.plant.engine
     if engine != cfg.plant.engine:  # the plant's checks for this engine (the analytic one rejects MuJoCo-only options)
         dataclasses.replace(cfg.plant, engine=engine)
-    plant = plants.build_engine(engine, true, cfg.plant, stepping)  # the registered engine (udesmc.plants)
+    if plant is None:
+        plant = plants.build_engine(engine, true, cfg.plant, stepping)  # the registered engine (udesmc.plants)
+    else:
+        for i, p in enumerate(true):
+            if p != plant.params[i]:
+                plant.set_parameters(i, p)
     sensors = Sensors(cfg.sensors, c.sample_time, N)
     d = cfg.disturbance
     disturbance = DisturbanceBank([Disturbance(d.kind, d.amplitude, d.frequency_rad_s)] * N)
