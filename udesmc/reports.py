@@ -168,12 +168,12 @@ class ReportWriter:
     def figure(self, name: str, fig) -> None:
         """Add a PNG member from a matplotlib figure (which is closed), cut to the box of ``bbox_inches="tight"``."""
         import matplotlib.pyplot as plt
+        from matplotlib.layout_engine import PlaceHolderLayoutEngine
 
-        # "tight"'s box at the PNG's dpi without the draw it makes first (same bytes); a layout engine needs that draw
-        box, dpi, fig.dpi = "tight", fig.dpi, 110
-        if fig.get_layout_engine() is None:
+        box, fig.dpi, engine = "tight", 110, fig.get_layout_engine()  # the PNG's dpi (the figure is closed below)
+        if engine is None or isinstance(engine, PlaceHolderLayoutEngine):  # tight_layout() leaves one: it runs nothing
+            fig.set_layout_engine(None)  # "tight"'s box without the draw it makes first: one draw, the same bytes
             box = fig.get_tightbbox(fig.canvas.get_renderer()).padded(plt.rcParams["savefig.pad_inches"])
-        fig.dpi = dpi
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=110, bbox_inches=box)
         self._files[name] = buf.getvalue()
