@@ -46,6 +46,28 @@ def test_positive_parameters_reject_nonpositive_and_nonfinite(field, label, valu
     assert "allowed: finite and > 0" in msg
 
 
+@pytest.mark.parametrize("allow_zero", [False, True])
+@pytest.mark.parametrize(
+    "value", [2.5, 1e-300, 0.0, -0.0, -1.5, math.inf, -math.inf, math.nan, 3, True, np.float64(0.5)]
+)
+def test_positive_and_finite_give_every_value_the_answer_of_their_array_path(value, allow_zero):
+    """A plain float takes a shortcut; the answer (value returned, or the message) is the array path's, here the
+    same value as a (1,) array (the message shows the value; the array path returns an array)."""
+    from udesmc import errors
+
+    for check, kw in ((errors.positive, {"allow_zero": allow_zero}), (errors.finite, {})):
+        try:
+            got = check("x", value, **kw)
+        except ConfigError as exc:
+            with pytest.raises(ConfigError):
+                check("x", np.array([value], dtype=float), **kw)
+            assert str(exc).startswith(f"x = {value!r} is not allowed; allowed: finite"), str(exc)
+            continue
+        expected = check("x", np.array([value], dtype=float), **kw)
+        assert type(got) is float and np.array_equal(np.array([got]), expected)
+        assert math.copysign(1.0, got) == math.copysign(1.0, float(value))  # -0.0 keeps its sign
+
+
 def test_per_element_array_with_one_bad_entry():
     """An (N,) array with one bad entry is rejected, and the message shows the array."""
     with pytest.raises(ConfigError, match=r"eps = \[ *0.1, -1\. *\]"):

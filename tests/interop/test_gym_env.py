@@ -124,6 +124,26 @@ def test_two_envs_with_the_same_seed_give_bit_identical_episodes():
     assert first[1]["uncertainty"] != first[0]["uncertainty"]  # a new draw per episode
 
 
+def test_the_plant_built_at_construction_serves_every_episode_with_the_numbers_of_a_fresh_env(monkeypatch):
+    """One plant build per env (at construction): a new reference or drawn uncertainty per episode reuses it
+    (set_parameters), and each episode equals the same episode of a fresh env to the bit."""
+    from udesmc import plants
+
+    builds = []
+    build_engine = plants.build_engine
+    monkeypatch.setattr(plants, "build_engine", lambda *a, **k: builds.append(a[0]) or build_engine(*a, **k))
+    actions = np.random.default_rng(2).uniform(-10, 10, size=(60, 1))
+    kept = _env(uncertainty=True)
+    episodes = [_episode(kept, actions, seed=7 if i == 0 else None) for i in range(3)]
+    assert builds == ["mujoco"]
+    assert len({tuple(e["uncertainty"].values()) for e in episodes}) == 3
+    for e in episodes:
+        options = {"uncertainty": e["uncertainty"], "reference": {"amplitude": e["reference"]}}
+        fresh = _episode(_env(), actions, options=options)
+        for key in ("obs", "reward", "state"):
+            assert np.array_equal(fresh[key], e[key]), key
+
+
 @pytest.mark.parametrize("law", ["sat", "lqr"])
 def test_a_protocol_controller_through_the_env_reproduces_udesmc_run_to_the_bit(law, tmp_path):
     assert registry.is_builtin(law)

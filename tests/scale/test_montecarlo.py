@@ -5,6 +5,8 @@ mix up plants, or the report misstates the distribution or the specification.
 """
 
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -199,5 +201,20 @@ def test_n_over_the_limit_is_refused_before_any_plant_is_sampled(tmp_path, capsy
     assert main(["montecarlo", "--n", "100001", "--out", str(tmp_path / "x")]) == 2
     assert capsys.readouterr().err.splitlines() == [
         "udesmc: error: --n = 100001 is not allowed; allowed: an integer 1 <= n <= 100000"
+    ]
+    assert not (tmp_path / "x").exists()
+
+
+def test_n_over_the_limit_is_refused_before_the_study_or_scipy_stats_is_imported(tmp_path):
+    """In a fresh process: exit 2 with the one line, and neither udesmc.scale.montecarlo nor scipy.stats loaded."""
+    code = (
+        "import sys; from udesmc import cli; "
+        f"rc = cli.main(['montecarlo', '--n', str(10**12), '--out', {str(tmp_path / 'x')!r}]); "
+        "print(rc, 'udesmc.scale.montecarlo' in sys.modules, 'scipy.stats' in sys.modules)"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.stdout.split() == ["2", "False", "False"]
+    assert done.stderr.splitlines() == [
+        "udesmc: error: --n = 1000000000000 is not allowed; allowed: an integer 1 <= n <= 100000"
     ]
     assert not (tmp_path / "x").exists()
