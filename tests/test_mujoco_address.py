@@ -70,11 +70,12 @@ def test_the_address_kernels_read_and_step_the_plants_mujoco_steps():
         d.qpos[lay.iq : lay.iq + 2] = [0.1, -0.05]
         mujoco.mj_forward(m, d)
     for _ in range(5):
-        plant.advance(np.array([1.0, -2.0]), np.full((2, 1), 0.5))
+        mujoco_address.advance(plant.engine.address, np.array([1.0, -2.0]), np.full((2, 1), 0.5))
         for m, d, u, tpv in zip(plant.models, data, (1.0, -2.0), lay.tpv, strict=True):
             d.ctrl[lay.act] = u
             d.qfrc_applied[lay.dof] = 0.5 * tpv
             mujoco.mj_step(m, d)
-    x = plant.state(np.zeros((2, 4)))
+    x = np.zeros((2, 4))
+    mujoco_address.read(plant.engine.address, x)
     assert np.array_equal(x[:, :2], np.array([d.qpos[lay.iq : lay.iq + 2] for d in data]))
     assert np.array_equal(x[:, 2:], np.array([d.qvel[lay.iv : lay.iv + 2] for d in data]))

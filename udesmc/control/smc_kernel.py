@@ -44,6 +44,7 @@ __all__ = [
     "product_matrix",
     "redo",
     "restart",
+    "saturate",
     "step",
 ]
 
@@ -51,10 +52,11 @@ __all__ = [
 SIGN, SAT, UDE1, UDE2, PROPOSED = (LAWS.index(name) for name in ("sign", "sat", "ude1", "ude2", "proposed"))
 #: sat readings: the positions in ``SAT_READINGS``
 SAT_STANDARD, SAT_GAIN, SAT_CONSTANT = (SAT_READINGS.index(name) for name in ("standard", "gain", "constant"))
-#: rows of ``st.f`` (float, (rows, N)): per-element gains and state
-MODIFIED, SIGMA0, S0M, RHO, EPS, U_N_PREV, DRIFT, COEF0, COEF1 = range(9)
-#: rows of ``st.b`` (bool, (rows, N)): options, layer state and two constant rows
-GATE_STAR, P_INTEGRATE, P_RESET, P_BUMPLESS, INSIDE_PREV, FRESH, FALSE, TRUE = range(8)
+#: rows of ``st.f`` (float, (rows, N)): per-element gains and state, s b per element, and two work rows of
+#: :func:`step` (its temporaries, written with ``out=``: no array made per sample)
+MODIFIED, SIGMA0, S0M, RHO, EPS, U_N_PREV, DRIFT, COEF0, COEF1, SB, WORK0, WORK1 = range(12)
+#: rows of ``st.b`` (bool, (rows, N)): options, layer state, two constant rows and the work row of the layer test
+GATE_STAR, P_INTEGRATE, P_RESET, P_BUMPLESS, INSIDE_PREV, FRESH, FALSE, TRUE, INSIDE = range(9)
 #: entries of ``st.i`` (int64): the first step has run; every element was inside the layer at the last
 #: step; integrals restart at the next step somewhere; load v_in at the step; subtract a drift; steps taken
 STARTED, ALL_INSIDE_PREV, ANY_FRESH, LOAD, HAS_DRIFT, STEPS = range(6)
@@ -95,6 +97,18 @@ def _surface_compiled(v, n_in, es, out):
         out[:] = v[:, :n_in] @ es
 
 
+def _saturate_compiled(z, out):
+    np.maximum(z, -1.0, out)  # numba takes a ufunc's output as a positional argument only
+    np.minimum(out, 1.0, out)
+
+
+@jit.kernel(compiled=_saturate_compiled)
+def saturate(z, out):
+    """Out = sat(z) = np.minimum(np.maximum(z, -1.0), 1.0) (np.clip's wrapper costs 2x in numpy)."""
+    np.maximum(z, -1.0, out=out)
+    np.minimum(out, 1.0, out=out)
+
+
 @jit.kernel(compiled=_surface_compiled)
 def surface(v, n_in, es, out):
     """Out = v[:, :n_in] @ es (sigma of the input v_in), by the BLAS call numpy makes for the shape."""
@@ -103,9 +117,13 @@ def surface(v, n_in, es, out):
 
 @jit.kernel(compiled=_product_compiled)
 def product(v, M, out):
-    """Out = v @ M for M of shape (1, nv, nout) (shared) or (N, nv, nout) (one per element)."""
+    """Out = v @ M for M of shape (1, nv, nout) (shared) or (N, nv, nout) (one per element).
+
+    The shared product is numpy's matmul into ``out`` (C-contiguous as the temporary of ``v @ M[0]``
+    would be: the same BLAS call).
+    """
     if M.shape[0] == 1:
-        out[:] = v @ M[0]
+        np.matmul(v, M[0], out=out)
     else:
         out[:] = np.matmul(v[:, None, :], M)[:, 0, :]
 
@@ -170,6 +188,10 @@ def step(st, t, y, decay, r, u_out, sig_out):
     already in ``st.v``; ``decay`` is e^{-alpha (t - t0)} per element (the modified surface's d is
     sigma(0) times it); with ``st.i[HAS_DRIFT]`` the known s w in ``st.f[DRIFT]`` is subtracted
     from u_eq as (s w)/(s b).
+
+    The ufuncs write into the state's rows (``out=``): u_n into ``sig[3]``, the temporaries into
+    ``f[WORK0]``, ``f[WORK1]`` and ``b[INSIDE]``; each is the operation on the same values as the
+    expression in the comment beside it.
     """
     v, out, f, b, flags, sb = st.v, st.out, st.f, st.b, st.i, st.sb
     n_in = st.n_in
@@ -181,80 +203,101 @@ def step(st, t, y, decay, r, u_out, sig_out):
         surface(v, n_in, st.es, f[SIGMA0])
         f[S0M] = f[MODIFIED] * f[SIGMA0]
     if st.any_modified:
-        v[:, n_in] = f[S0M] * decay
+        np.multiply(f[S0M], decay, v[:, n_in])  # v[:, n_in] = f[S0M] * decay
     product(v, st.M, out)
     if flags[HAS_DRIFT]:
         out[:, 2] -= f[DRIFT] / sb
     law, rho, eps = st.law, f[RHO], f[EPS]
     ext_mode = st.ext_mode[0]
     x0, o = st.xi0, st.order
+    u, sig = st.u, st.sig
+    u_n, w0, w1 = sig[3], f[WORK0], f[WORK1]
     if law == SIGN:
-        u_n = -rho * np.sign(out[:, 1] * sb)
+        np.multiply(out[:, 1], f[SB], w0)  # u_n = -rho * np.sign(out[:, 1] * sb)
+        np.sign(w0, w0)
+        np.negative(rho, u_n)
+        np.multiply(u_n, w0, u_n)
         inside = b[FALSE]
     elif law == SAT:
-        z = out[:, 1] * sb / eps
-        inside = np.abs(z) <= 1.0
-        if st.sat_reading == SAT_STANDARD:
-            u_n = -rho * np.minimum(np.maximum(z, -1.0), 1.0)  # sat(z); np.clip's wrapper costs 2x in numpy
-        elif st.sat_reading == SAT_GAIN:
-            u_n = -(rho / eps) * np.minimum(np.maximum(z, -1.0), 1.0)
+        z, inside = w0, b[INSIDE]
+        np.multiply(out[:, 1], f[SB], z)  # z = out[:, 1] * sb / eps
+        np.divide(z, eps, z)
+        np.abs(z, w1)  # inside = np.abs(z) <= 1.0
+        np.less_equal(w1, 1.0, inside)
+        if st.sat_reading == SAT_STANDARD or st.sat_reading == SAT_GAIN:
+            saturate(z, w1)
+            if st.sat_reading == SAT_STANDARD:
+                np.negative(rho, u_n)  # u_n = -rho * sat(z)
+            else:
+                np.divide(rho, eps, u_n)  # u_n = -(rho / eps) * sat(z)
+                np.negative(u_n, u_n)
+            np.multiply(u_n, w1, u_n)
         else:  # constant: eq. (9) as printed
-            u_n = np.where(inside, -rho / eps, -rho * np.sign(z))
+            u_n[:] = np.where(inside, -rho / eps, -rho * np.sign(z))
     elif law == UDE1 or law == UDE2:
         if flags[ANY_FRESH]:
             restart(st, b[FRESH], b[FALSE], False)
-        u_n = -out[:, 3]
         if ext_mode == EXT_REPLACE:
-            u_n = -st.ext
-        elif ext_mode == EXT_ADD:
-            u_n = u_n - st.ext
+            np.negative(st.ext, u_n)  # u_n = -st.ext
+        else:
+            np.negative(out[:, 3], u_n)  # u_n = -out[:, 3]
+            if ext_mode == EXT_ADD:
+                np.subtract(u_n, st.ext, u_n)
         v[:, x0 : x0 + o] = out[:, 4 : 4 + o]
         inside = b[TRUE]
     else:  # proposed, eq. (31)-(32)
         g = out[:, 1] if st.all_gate_star else np.where(b[GATE_STAR], out[:, 1], out[:, 0])
-        gsb = g * sb
-        inside = np.abs(gsb) <= eps
-        all_inside = inside.all()
-        if not (all_inside and flags[ALL_INSIDE_PREV] != 0) or flags[ANY_FRESH]:
-            have_restart = flags[ANY_FRESH] != 0
-            entry = inside & ~b[INSIDE_PREV]
-            entered = entry & b[P_RESET]
-            rmask = b[FRESH] | entered if have_restart else entered
-            have_restart = have_restart or entered.any()
-            bump = entry & b[P_BUMPLESS]
-            have_bump = bump.any()
-            if have_restart or have_bump:
-                restart(st, rmask if have_restart else b[FALSE], bump, have_bump)
-        u_ude = -out[:, 3]
-        if ext_mode == EXT_REPLACE:
-            u_ude = -st.ext
-        elif ext_mode == EXT_ADD:
-            u_ude = u_ude - st.ext
-        u_n = u_ude if all_inside else np.where(inside, u_ude, -rho * np.sign(gsb))
+        gsb, inside = w0, b[INSIDE]
+        np.multiply(g, f[SB], gsb)  # gsb = g * sb
+        np.abs(gsb, w1)  # inside = np.abs(gsb) <= eps
+        np.less_equal(w1, eps, inside)
+        count = np.count_nonzero(inside)  # inside.all() is count == N, inside.any() count > 0
+        all_inside, none_inside = count == inside.shape[0], count == 0
+        fresh = flags[ANY_FRESH] != 0
+        if fresh or not (all_inside and flags[ALL_INSIDE_PREV] != 0):
+            if fresh or not none_inside:  # else no element is inside: none entered the layer, none restarts
+                have_restart = fresh
+                entry = inside & ~b[INSIDE_PREV]
+                entered = entry & b[P_RESET]
+                rmask = b[FRESH] | entered if have_restart else entered
+                have_restart = have_restart or np.count_nonzero(entered) > 0
+                bump = entry & b[P_BUMPLESS]
+                have_bump = np.count_nonzero(bump) > 0
+                if have_restart or have_bump:
+                    restart(st, rmask if have_restart else b[FALSE], bump, have_bump)
+        if none_inside:  # u_n = -rho * np.sign(gsb)
+            np.sign(gsb, w1)
+            np.negative(rho, u_n)
+            np.multiply(u_n, w1, u_n)
+        else:
+            if ext_mode == EXT_REPLACE:
+                np.negative(st.ext, u_n)  # u_ude = -st.ext
+            else:
+                np.negative(out[:, 3], u_n)  # u_ude = -out[:, 3]
+                if ext_mode == EXT_ADD:
+                    np.subtract(u_n, st.ext, u_n)  # u_ude = u_ude - st.ext
+            if not all_inside:  # u_n = np.where(inside, u_ude, -rho * np.sign(gsb))
+                u_n[:] = np.where(inside, u_n, -rho * np.sign(gsb))
         if all_inside or st.all_integrate:
             v[:, x0 : x0 + o] = out[:, 4 : 4 + o]
-        else:
+        elif not (none_inside and st.none_integrate):  # else every integrator holds
             hold = ~(inside | b[P_INTEGRATE])
             for c in range(o):
                 v[:, x0 + c] = np.where(hold, v[:, x0 + c], out[:, 4 + c])
         flags[ALL_INSIDE_PREV] = 1 if all_inside else 0
     if (law == SIGN or law == SAT) and ext_mode != EXT_NONE:
-        u_n = u_n - st.ext  # no estimate of its own to replace: the external one is compensated
-    u, sig = st.u, st.sig
-    u[:] = out[:, 2] + u_n
+        np.subtract(u_n, st.ext, u_n)  # no estimate of its own to replace: the external one is compensated
+    np.add(out[:, 2], u_n, u)  # u = out[:, 2] + u_n
     b[INSIDE_PREV] = inside
     f[U_N_PREV] = u_n
-    sig[0] = out[:, 0]
-    sig[1] = out[:, 1]
-    sig[2] = out[:, 2]
-    sig[3] = u_n
+    sig[:3] = out[:, :3].T  # sigma, sigma*, u_eq (u_n is sig[3] already)
     if ext_mode == EXT_REPLACE or (ext_mode == EXT_ADD and not o):
         sig[4] = st.ext  # the estimate the law applies
     elif ext_mode == EXT_ADD:
-        sig[4] = out[:, 3] + st.ext
+        np.add(out[:, 3], st.ext, sig[4])
     elif o:
         sig[4] = out[:, 3]
-    sig[5] = ~inside
+    np.logical_not(inside, sig[5])  # sig[5] = ~inside
     flags[STEPS] += 1
     u_out[:] = u
     sig_out[:] = sig
@@ -264,7 +307,7 @@ def step(st, t, y, decay, r, u_out, sig_out):
 SMCState = jit.state(
     "SMCState",
     "law sat_reading sb n_in ny nfb has_r extra0 xi0 order any_modified all_gate_star all_integrate "
-    "v M out es f b i t0 dd cd_inv_t fb0 u sig ext ext_mode",
+    "none_integrate v M out es f b i t0 dd cd_inv_t fb0 u sig ext ext_mode",
     control=step,
 )
 
@@ -329,11 +372,12 @@ def new_state(self):
     n_in, nout = im.error.shape[0], M.shape[2]
     law = LAWS.index(self.config.law)
     chain = self.chain
-    f = np.zeros((9, N))
+    f = np.zeros((12, N))
     f[MODIFIED], f[RHO], f[EPS] = self.modified, self._rho if self._rho is not None else 1.0, self.eps
+    f[SB] = self.sb
     if self.coef is not None:
         f[COEF0], f[COEF1] = self.coef[:, 0], self.coef[:, 1]
-    b = np.zeros((8, N), dtype=bool)
+    b = np.zeros((9, N), dtype=bool)
     b[GATE_STAR], b[P_INTEGRATE], b[P_RESET], b[P_BUMPLESS] = (
         self.gate_star,
         self.policy_integrate,
@@ -354,6 +398,7 @@ def new_state(self):
         any_modified=bool(self.modified.any()),
         all_gate_star=bool(self.gate_star.all()),
         all_integrate=bool(self.policy_integrate.all()),
+        none_integrate=not self.policy_integrate.any(),
         v=np.zeros((N, n_in + 1 + o)),
         M=M,
         out=np.zeros((N, nout)),

@@ -13,8 +13,10 @@ theta', alpha'] back. They give the same numbers (``tests/scale/test_batched.py`
     plant at any thread count. qpos, qvel, ctrl and qfrc_applied are live
     (N, ...) views of the rows (``Batch.bind``).
 ``"loop"`` (:class:`LoopEngine`)
-    One MjData per plant, ``mj_step`` one plant after the other: from Python,
-    or from the compiled loop by C address (:mod:`udesmc.plants.mujoco_address`).
+    One MjData per plant, ``mj_step`` one plant after the other: from Python
+    (``mujoco.mj_step`` on the engine's :data:`DataState`, which the Python
+    closed loop also runs as the plant's role state), or from the compiled loop
+    by C address (:mod:`udesmc.plants.mujoco_address`).
 ``"rollout"`` (:class:`RolloutEngine`)
     ``mujoco.rollout`` on a persistent pool of ``threads`` threads besides the
     caller's, from a full-physics state vector per plant carried between calls
@@ -28,9 +30,10 @@ import numpy as np
 from mujoco import batch as mj_batch
 from mujoco import rollout as mj_rollout
 
+from udesmc import jit
 from udesmc.plants import mujoco_address
 
-__all__ = ["BatchEngine", "Layout", "LoopEngine", "RolloutEngine"]
+__all__ = ["BatchEngine", "DataState", "Layout", "LoopEngine", "RolloutEngine"]
 
 _ROLLOUT_CONTROL = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_QFRC_APPLIED)
 _FULL_STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -62,6 +65,33 @@ def _warnings_each(warning_counts) -> np.ndarray:
     return np.array([int(np.sum(c)) for c in warning_counts], dtype=np.int64)
 
 
+def _read_data(st, out):
+    """Write [theta, alpha, theta', alpha'] of every plant of the :data:`DataState` ``st`` into ``out`` (N, 4)."""
+    for i in range(out.shape[0]):
+        out[i, :2] = st.pos[i]
+        out[i, 2:] = st.vel[i]
+
+
+def _advance_data(st, voltage, disturbance):
+    """Advance every plant of ``st`` ``disturbance.shape[1]`` calls of ``mujoco.mj_step``, ``voltage`` (N,) held.
+
+    The voltage goes into ``ctrl`` (MuJoCo clamps it to ctrlrange), the disturbance torque into
+    ``qfrc_applied`` on theta before each step.
+    """
+    act, dof, tpv, ctrl, qfrc, models, datas = st.act, st.dof, st.tpv, st.ctrl, st.qfrc, st.models, st.datas
+    for j in range(disturbance.shape[1]):
+        for i in range(voltage.shape[0]):
+            ctrl[i][act] = voltage[i]
+            qfrc[i][dof] = disturbance[i, j] * tpv[i]
+            mujoco.mj_step(models[i], datas[i])
+
+
+#: the loop engine's plants stepped from Python, the role state of the Python closed loop (no compiled
+#: form): each plant's MjModel and MjData, the views qpos[theta, alpha], qvel[theta, alpha], ctrl and
+#: qfrc_applied of its MjData (which never move while it lives), the motor and theta dof, torque per volt
+DataState = jit.state("DataState", "models datas pos vel ctrl qfrc act dof tpv", read=_read_data, advance=_advance_data)
+
+
 class LoopEngine:
     """One MjData per plant, ``mj_step`` in a loop (by C address when the compiled loop runs it)."""
 
@@ -75,6 +105,17 @@ class LoopEngine:
     def _rebuild_state(self) -> None:
         lay = self.layout
         self.address = mujoco_address.python_state(self.models, self.datas, lay.iq, lay.iv, lay.act, lay.dof, lay.tpv)
+        self.data_state = DataState(
+            list(self.models),
+            list(self.datas),
+            [d.qpos[lay.iq : lay.iq + 2] for d in self.datas],
+            [d.qvel[lay.iv : lay.iv + 2] for d in self.datas],
+            [d.ctrl for d in self.datas],
+            [d.qfrc_applied for d in self.datas],
+            lay.act,
+            lay.dof,
+            lay.tpv,
+        )
 
     def reset(self, x0: np.ndarray, ids) -> None:
         """Reset the plants ``ids`` to their rows of ``x0`` (N, 4): mj_resetData, the state, mj_forward."""
@@ -83,30 +124,20 @@ class LoopEngine:
 
     def state(self, out: np.ndarray) -> np.ndarray:
         """Write [theta, alpha, theta', alpha'] of every plant into ``out`` (N, 4) and return it."""
-        if self.address is not None:
-            mujoco_address.read(self.address, out)
-            return out
-        lay = self.layout
-        for i, d in enumerate(self.datas):
-            out[i, :2] = d.qpos[lay.iq : lay.iq + 2]
-            out[i, 2:] = d.qvel[lay.iv : lay.iv + 2]
+        _read_data(self.data_state, out)
         return out
 
     def advance(self, voltage: np.ndarray, disturbance: np.ndarray) -> None:
-        """Advance every plant ``disturbance.shape[1]`` physics steps with ``voltage`` (N,) held."""
-        if self.address is not None:
-            mujoco_address.advance(self.address, voltage, disturbance)
-            return
-        lay = self.layout
-        for j in range(disturbance.shape[1]):
-            for i, (m, d) in enumerate(zip(self.models, self.datas, strict=True)):
-                d.ctrl[lay.act] = voltage[i]  # MuJoCo clamps to ctrlrange
-                d.qfrc_applied[lay.dof] = disturbance[i, j] * lay.tpv[i]
-                mujoco.mj_step(m, d)
+        """Advance every plant ``disturbance.shape[1]`` steps (``mujoco.mj_step``) with ``voltage`` (N,) held."""
+        _advance_data(self.data_state, voltage, disturbance)
 
     def kernel(self):
         """Return the kernel state of the compiled loop, or None (this engine steps from Python)."""
         return mujoco_address.compiled_state(self.address) if self.address is not None else None  # by address
+
+    def python_kernel(self):
+        """Return the role state of the Python loop: :data:`DataState`, what :meth:`state` and :meth:`advance` run."""
+        return self.data_state
 
     def set_model(self, i: int, model: mujoco.MjModel) -> None:
         """Run plant i on ``model`` from now on (reset it before stepping it)."""

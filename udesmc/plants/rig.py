@@ -154,6 +154,15 @@ class MujocoRig(_Rig):
         """
         return self.engine.kernel()
 
+    def python_kernel(self):
+        """Return the role state of the Python loop, or None (the loop calls :meth:`state` and :meth:`advance`).
+
+        The loop stepping's :data:`~udesmc.plants.mujoco_stepping.DataState`: its ``read`` and ``advance``
+        are what :meth:`state` and :meth:`advance` run, without the calls in between.
+        """
+        kernel = getattr(self.engine, "python_kernel", None)
+        return kernel() if kernel is not None else None
+
     def step(self, voltage: np.ndarray, disturbance: np.ndarray) -> None:
         """Advance one physics step with ``voltage`` (N,) and the disturbance ``disturbance`` (N,)."""
         self.advance(voltage, np.asarray(disturbance)[:, None])

@@ -178,14 +178,16 @@ PYTHON_RUNS = np.zeros(1, dtype=np.int64)
 def role_states(plant, sensors, reference_model, controller):
     """Return the role states of a run: (states for Python, states for the compiled body or None).
 
-    Python: the plant through its methods, the others through their kernel where they have one.
+    Python: the plant through its ``python_kernel()`` state where it has one (the role state its
+    methods ``state`` and ``advance`` run), else its methods; the others through their kernel where
+    they have one.
     Compiled: every part's kernel state, or None when numba is off or missing or a part has none.
     """
     sens = _kernel_of(sensors)
     model = _kernel_of(reference_model)
     ctrl = _kernel_of(controller) if getattr(controller, "kernel_signals", None) is not None else None
     python = (
-        PlantMethods(plant),
+        _python_plant(plant),
         NoSensors(None) if sensors is None else sens if sens is not None else SensorMethods(sensors),
         NoModel(None) if reference_model is None else model if model is not None else ModelMethods(reference_model),
         ctrl if ctrl is not None else ControllerMethods(controller, [None, None]),
@@ -211,8 +213,13 @@ def runs() -> tuple[int, int]:
     return int(COMPILED_RUNS[0]), int(PYTHON_RUNS[0])
 
 
-def _kernel_of(part):
-    kernel = getattr(part, "kernel", None)
+def _python_plant(plant):
+    state = _kernel_of(plant, "python_kernel")
+    return state if state is not None else PlantMethods(plant)
+
+
+def _kernel_of(part, method: str = "kernel"):
+    kernel = getattr(part, method, None)
     return kernel() if callable(kernel) else None
 
 
