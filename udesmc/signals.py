@@ -276,15 +276,20 @@ class ReferenceModel:
             C = C.reshape(-1, n)
             D = D.reshape(-1)
         m = C.shape[0]
-        # one product gives the next state (columns 0..n-1) and the outputs (columns n..)
+        # one product gives the next state (columns 0..n-1) and the outputs (columns n..), into one
+        # buffer whose column blocks are the state's nxt and extra
         N = self.batch
+        both, r = np.zeros((N, n + m)), np.zeros(N)
         self.kernel_state = ModelState(
             fused=np.hstack([ad.T, C.T]),
             fused_r=np.concatenate([bd, D]),
             z=np.zeros((N, n)),
-            nxt=np.zeros((N, n)),
-            r=np.zeros(N),
-            extra=np.zeros((N, m)),
+            nxt=both[:, :n],
+            r=r,
+            extra=both[:, n:],
+            both=both,
+            r_column=r.reshape(N, 1),
+            work=np.zeros((N, n + m)),
         )
         self._r = np.zeros(N)
         self.reset()
@@ -352,22 +357,36 @@ def values_at(reference, times, batch: int) -> np.ndarray:
     return np.array(np.broadcast_to(vals.reshape(len(times), -1), (len(times), batch)))
 
 
+def _product_into_compiled(a, b, out):
+    out[:] = a @ b
+
+
+@jit.kernel(compiled=_product_into_compiled)
+def product_into(a, b, out):
+    """Out = a @ b (2-D): numpy's matmul into ``out``, C-contiguous as the temporary of ``a @ b`` would be.
+
+    The same BLAS call as ``a @ b``, hence the same numbers.
+    """
+    np.matmul(a, b, out=out)
+
+
 @jit.kernel
 def model_step(st, r, z_out, r_out):
     """Advance the reference model's kernel state one sample with r (N,) held (the role ``model_step``).
 
-    z_m becomes the next state (into ``st.z`` and ``z_out``), r goes into ``st.r`` and ``r_out``.
+    z_m becomes the next state (into ``st.z`` and ``z_out``), r goes into ``st.r`` and ``r_out``. The
+    product [z_m next | outputs] = z_m [Ad^T | C^T] + r [Bd | D] goes into ``st.both``, whose column
+    blocks are ``st.nxt`` and ``st.extra`` (the ufuncs write into it: no array made per sample).
     """
-    n = st.z.shape[1]
     st.z[:] = st.nxt
     st.r[:] = r
-    fused = st.z @ st.fused
-    fused += st.r.reshape(-1, 1) * st.fused_r
-    st.nxt[:] = fused[:, :n]
-    st.extra[:] = fused[:, n:]
+    product_into(st.z, st.fused, st.both)  # both = z @ fused
+    np.multiply(st.r_column, st.fused_r, st.work)  # both += r.reshape(-1, 1) * fused_r
+    np.add(st.both, st.work, st.both)
     z_out[:] = st.z
     r_out[:] = st.r
 
 
-#: the reference model's kernel state: the fused [Ad^T | C^T] and [Bd | D], z_m now, z_m next, r, outputs
-ModelState = jit.state("ModelState", "fused fused_r z nxt r extra", model_step=model_step)
+#: the reference model's kernel state: the fused [Ad^T | C^T] and [Bd | D], z_m now, z_m next, r, outputs,
+#: [z_m next | outputs] (of which nxt and extra are views), r as a column (a view), a work buffer
+ModelState = jit.state("ModelState", "fused fused_r z nxt r extra both r_column work", model_step=model_step)

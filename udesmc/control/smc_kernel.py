@@ -36,6 +36,7 @@ __all__ = [
     "SIGNAL_ROWS",
     "InputMap",
     "SMCState",
+    "SMCViews",
     "exp_each",
     "load",
     "load_inputs",
@@ -46,6 +47,7 @@ __all__ = [
     "restart",
     "saturate",
     "step",
+    "views_of",
 ]
 
 #: law codes: the positions in ``LAWS`` (udesmc.control.laws)
@@ -129,21 +131,22 @@ def product(v, M, out):
 
 
 @jit.kernel
-def load(v, out, fb0, flags, y, r, ny, nfb, extra0, has_r):
-    """Write v_in = [y | f | r] into v (f: the previous sample's extra outputs, or ``fb0`` at the first)."""
-    v[:, :ny] = y
-    if nfb:
-        if flags[STARTED]:
-            v[:, ny : ny + nfb] = out[:, extra0 : extra0 + nfb]
+def load(st, y, r):
+    """Write v_in = [y | f | r] into ``st.v`` (f: the previous sample's extra outputs, or ``st.fb0`` at the first)."""
+    views = st.views
+    views.y[...] = y
+    if st.nfb:
+        if st.i[STARTED]:
+            views.fb[...] = views.out_fb
         else:
-            v[:, ny : ny + nfb] = fb0
-    if has_r:
-        v[:, ny + nfb] = r
+            views.fb[...] = st.fb0
+    if st.has_r:
+        views.r[...] = r
 
 
 def load_inputs(st, y, r):
     """:func:`load` on the state ``st``."""
-    load(st.v, st.out, st.fb0, st.i, y, r, st.ny, st.nfb, st.extra0, st.has_r)
+    load(st, y, r)
 
 
 @jit.kernel
@@ -193,37 +196,38 @@ def step(st, t, y, decay, r, u_out, sig_out):
     ``f[WORK0]``, ``f[WORK1]`` and ``b[INSIDE]``; each is the operation on the same values as the
     expression in the comment beside it.
     """
-    v, out, f, b, flags, sb = st.v, st.out, st.f, st.b, st.i, st.sb
-    n_in = st.n_in
+    v, out, f, b, flags, sb, views = st.v, st.out, st.f, st.b, st.i, st.sb, st.views
     if flags[LOAD]:
-        load(v, out, st.fb0, flags, y, r, st.ny, st.nfb, st.extra0, st.has_r)
+        load(st, y, r)
     if not flags[STARTED]:
         flags[STARTED] = 1
         st.t0[0] = t
-        surface(v, n_in, st.es, f[SIGMA0])
+        surface(v, st.n_in, st.es, f[SIGMA0])
         f[S0M] = f[MODIFIED] * f[SIGMA0]
     if st.any_modified:
-        np.multiply(f[S0M], decay, v[:, n_in])  # v[:, n_in] = f[S0M] * decay
+        np.multiply(views.s0m, decay, views.d)  # v[:, n_in] = f[S0M] * decay
     product(v, st.M, out)
     if flags[HAS_DRIFT]:
         out[:, 2] -= f[DRIFT] / sb
-    law, rho, eps = st.law, f[RHO], f[EPS]
+    law, rho, eps, ext = st.law, views.rho, views.eps, st.ext
     ext_mode = st.ext_mode[0]
     x0, o = st.xi0, st.order
     u, sig = st.u, st.sig
-    u_n, w0, w1 = sig[3], f[WORK0], f[WORK1]
+    u_n, w0, w1 = views.u_n, views.work0, views.work1
     if law == SIGN:
-        np.multiply(out[:, 1], f[SB], w0)  # u_n = -rho * np.sign(out[:, 1] * sb)
+        np.multiply(views.star, views.sb, w0)  # u_n = -rho * np.sign(out[:, 1] * sb)
         np.sign(w0, w0)
         np.negative(rho, u_n)
         np.multiply(u_n, w0, u_n)
         inside = b[FALSE]
+        count = 0
     elif law == SAT:
-        z, inside = w0, b[INSIDE]
-        np.multiply(out[:, 1], f[SB], z)  # z = out[:, 1] * sb / eps
+        z, inside = w0, views.inside
+        np.multiply(views.star, views.sb, z)  # z = out[:, 1] * sb / eps
         np.divide(z, eps, z)
         np.abs(z, w1)  # inside = np.abs(z) <= 1.0
         np.less_equal(w1, 1.0, inside)
+        count = np.count_nonzero(inside)
         if st.sat_reading == SAT_STANDARD or st.sat_reading == SAT_GAIN:
             saturate(z, w1)
             if st.sat_reading == SAT_STANDARD:
@@ -233,22 +237,23 @@ def step(st, t, y, decay, r, u_out, sig_out):
                 np.negative(u_n, u_n)
             np.multiply(u_n, w1, u_n)
         else:  # constant: eq. (9) as printed
-            u_n[:] = np.where(inside, -rho / eps, -rho * np.sign(z))
+            u_n[...] = np.where(inside, -rho / eps, -rho * np.sign(z))
     elif law == UDE1 or law == UDE2:
         if flags[ANY_FRESH]:
             restart(st, b[FRESH], b[FALSE], False)
         if ext_mode == EXT_REPLACE:
-            np.negative(st.ext, u_n)  # u_n = -st.ext
+            np.negative(ext, u_n)  # u_n = -st.ext
         else:
-            np.negative(out[:, 3], u_n)  # u_n = -out[:, 3]
+            np.negative(views.e, u_n)  # u_n = -out[:, 3]
             if ext_mode == EXT_ADD:
-                np.subtract(u_n, st.ext, u_n)
-        v[:, x0 : x0 + o] = out[:, 4 : 4 + o]
+                np.subtract(u_n, ext, u_n)
+        views.xi[...] = views.out_xi  # v[:, x0 : x0 + o] = out[:, 4 : 4 + o]
         inside = b[TRUE]
+        count = inside.shape[0]
     else:  # proposed, eq. (31)-(32)
-        g = out[:, 1] if st.all_gate_star else np.where(b[GATE_STAR], out[:, 1], out[:, 0])
-        gsb, inside = w0, b[INSIDE]
-        np.multiply(g, f[SB], gsb)  # gsb = g * sb
+        g = views.star if st.all_gate_star else np.where(b[GATE_STAR], views.star, out[:, 0])
+        gsb, inside = w0, views.inside
+        np.multiply(g, views.sb, gsb)  # gsb = g * sb
         np.abs(gsb, w1)  # inside = np.abs(gsb) <= eps
         np.less_equal(w1, eps, inside)
         count = np.count_nonzero(inside)  # inside.all() is count == N, inside.any() count > 0
@@ -257,7 +262,7 @@ def step(st, t, y, decay, r, u_out, sig_out):
         if fresh or not (all_inside and flags[ALL_INSIDE_PREV] != 0):
             if fresh or not none_inside:  # else no element is inside: none entered the layer, none restarts
                 have_restart = fresh
-                entry = inside & ~b[INSIDE_PREV]
+                entry = inside & ~views.inside_prev
                 entered = entry & b[P_RESET]
                 rmask = b[FRESH] | entered if have_restart else entered
                 have_restart = have_restart or np.count_nonzero(entered) > 0
@@ -271,43 +276,92 @@ def step(st, t, y, decay, r, u_out, sig_out):
             np.multiply(u_n, w1, u_n)
         else:
             if ext_mode == EXT_REPLACE:
-                np.negative(st.ext, u_n)  # u_ude = -st.ext
+                np.negative(ext, u_n)  # u_ude = -st.ext
             else:
-                np.negative(out[:, 3], u_n)  # u_ude = -out[:, 3]
+                np.negative(views.e, u_n)  # u_ude = -out[:, 3]
                 if ext_mode == EXT_ADD:
-                    np.subtract(u_n, st.ext, u_n)  # u_ude = u_ude - st.ext
+                    np.subtract(u_n, ext, u_n)  # u_ude = u_ude - st.ext
             if not all_inside:  # u_n = np.where(inside, u_ude, -rho * np.sign(gsb))
-                u_n[:] = np.where(inside, u_n, -rho * np.sign(gsb))
+                u_n[...] = np.where(inside, u_n, -rho * np.sign(gsb))
         if all_inside or st.all_integrate:
-            v[:, x0 : x0 + o] = out[:, 4 : 4 + o]
+            views.xi[...] = views.out_xi  # v[:, x0 : x0 + o] = out[:, 4 : 4 + o]
         elif not (none_inside and st.none_integrate):  # else every integrator holds
             hold = ~(inside | b[P_INTEGRATE])
             for c in range(o):
                 v[:, x0 + c] = np.where(hold, v[:, x0 + c], out[:, 4 + c])
         flags[ALL_INSIDE_PREV] = 1 if all_inside else 0
     if (law == SIGN or law == SAT) and ext_mode != EXT_NONE:
-        np.subtract(u_n, st.ext, u_n)  # no estimate of its own to replace: the external one is compensated
-    np.add(out[:, 2], u_n, u)  # u = out[:, 2] + u_n
-    b[INSIDE_PREV] = inside
-    f[U_N_PREV] = u_n
-    sig[:3] = out[:, :3].T  # sigma, sigma*, u_eq (u_n is sig[3] already)
+        np.subtract(u_n, ext, u_n)  # no estimate of its own to replace: the external one is compensated
+    np.add(views.ueq, u_n, u)  # u = out[:, 2] + u_n
+    views.inside_prev[...] = inside
+    views.u_n_prev[...] = u_n
+    views.sig3[...] = views.out3  # sig[0], sig[1], sig[2] = sigma, sigma*, u_eq (sig[3] is u_n already)
     if ext_mode == EXT_REPLACE or (ext_mode == EXT_ADD and not o):
-        sig[4] = st.ext  # the estimate the law applies
+        views.e_sig[...] = ext  # the estimate the law applies
     elif ext_mode == EXT_ADD:
-        np.add(out[:, 3], st.ext, sig[4])
+        np.add(views.e, ext, views.e_sig)
     elif o:
-        sig[4] = out[:, 3]
-    np.logical_not(inside, sig[5])  # sig[5] = ~inside
+        views.e_sig[...] = views.e  # sig[4] = out[:, 3]
+    if count == inside.shape[0]:  # sig[5] = ~inside (the branch: 1.0 outside)
+        views.branch[...] = 0.0
+    elif count == 0:
+        views.branch[...] = 1.0
+    else:
+        views.branch[...] = ~inside
     flags[STEPS] += 1
-    u_out[:] = u
-    sig_out[:] = sig
+    u_out[...] = u
+    sig_out[...] = sig
+
+
+#: views of an :data:`SMCState`'s arrays that :func:`step` and :func:`load` use, made once (for N = 1 making a
+#: view costs numpy as much as the operation on it): v's columns y, f, r, d and xi; out's f, sigma*, u_eq,
+#: e_lin and xi_next columns and its first three as rows; sig's first three rows, u_n, e and branch; f's rows
+#: rho, eps, s b, S0M, U_N_PREV and the work rows; b's INSIDE and INSIDE_PREV
+SMCViews = jit.state(
+    "SMCViews",
+    "y fb r d xi out_fb star ueq e out_xi out3 sig3 u_n e_sig branch rho eps sb s0m u_n_prev work0 work1 "
+    "inside inside_prev",
+)
+
+
+def views_of(st_fields: dict) -> SMCViews:
+    """Return the :data:`SMCViews` of the arrays of an :data:`SMCState` (its fields by name)."""
+    v, out, f, b, sig = (st_fields[name] for name in ("v", "out", "f", "b", "sig"))
+    ny, nfb, n_in, o, e0 = (st_fields[name] for name in ("ny", "nfb", "n_in", "order", "extra0"))
+    x0 = n_in + 1
+    return SMCViews(
+        y=v[:, :ny],
+        fb=v[:, ny : ny + nfb],
+        r=v[:, ny + nfb],
+        d=v[:, n_in],
+        xi=v[:, x0 : x0 + o],
+        out_fb=out[:, e0 : e0 + nfb],
+        star=out[:, 1],
+        ueq=out[:, 2],
+        e=out[:, 3],
+        out_xi=out[:, 4 : 4 + o],
+        out3=out[:, :3].T,
+        sig3=sig[:3],
+        u_n=sig[3],
+        e_sig=sig[4],
+        branch=sig[5],
+        rho=f[RHO],
+        eps=f[EPS],
+        sb=f[SB],
+        s0m=f[S0M],
+        u_n_prev=f[U_N_PREV],
+        work0=f[WORK0],
+        work1=f[WORK1],
+        inside=b[INSIDE],
+        inside_prev=b[INSIDE_PREV],
+    )
 
 
 #: the controller's kernel state (arrays packed so that a compiled call passes few of them)
 SMCState = jit.state(
     "SMCState",
     "law sat_reading sb n_in ny nfb has_r extra0 xi0 order any_modified all_gate_star all_integrate "
-    "none_integrate v M out es f b i t0 dd cd_inv_t fb0 u sig ext ext_mode",
+    "none_integrate v M out es f b i t0 dd cd_inv_t fb0 u sig ext ext_mode views",
     control=step,
 )
 
@@ -384,7 +438,7 @@ def new_state(self):
         self.policy_reset,
         self.policy_bumpless,
     )
-    st = SMCState(
+    fields = dict(
         law=law,
         sat_reading=SAT_READINGS.index(self.config.sat_reading),
         sb=self.sb,
@@ -415,7 +469,7 @@ def new_state(self):
         ext=np.zeros(N),
         ext_mode=np.zeros(1, dtype=np.int64),
     )
-    return st, cols
+    return SMCState(**fields, views=views_of(fields)), cols
 
 
 @dataclass(frozen=True)
