@@ -363,7 +363,7 @@ def _product_into_compiled(a, b, out):
 
 @jit.kernel(compiled=_product_into_compiled)
 def product_into(a, b, out):
-    """Out = a @ b (2-D): numpy's matmul into ``out``, C-contiguous as the temporary of ``a @ b`` would be.
+    """Out = a @ b (a 2-D, b 2-D or 1-D): numpy's matmul into ``out``, C-contiguous as the temporary of ``a @ b``.
 
     The same BLAS call as ``a @ b``, hence the same numbers.
     """
@@ -378,13 +378,14 @@ def model_step(st, r, z_out, r_out):
     product [z_m next | outputs] = z_m [Ad^T | C^T] + r [Bd | D] goes into ``st.both``, whose column
     blocks are ``st.nxt`` and ``st.extra`` (the ufuncs write into it: no array made per sample).
     """
-    st.z[:] = st.nxt
-    st.r[:] = r
-    product_into(st.z, st.fused, st.both)  # both = z @ fused
+    z, r_now = st.z, st.r
+    z[...] = st.nxt  # [...] =: numpy's cheapest copy into a whole array
+    r_now[...] = r
+    product_into(z, st.fused, st.both)  # both = z @ fused
     np.multiply(st.r_column, st.fused_r, st.work)  # both += r.reshape(-1, 1) * fused_r
     np.add(st.both, st.work, st.both)
-    z_out[:] = st.z
-    r_out[:] = st.r
+    z_out[...] = z
+    r_out[...] = r_now
 
 
 #: the reference model's kernel state: the fused [Ad^T | C^T] and [Bd | D], z_m now, z_m next, r, outputs,

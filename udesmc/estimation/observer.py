@@ -37,6 +37,7 @@ import numpy as np
 
 from udesmc import errors, jit
 from udesmc.lti import zoh
+from udesmc.signals import product_into
 
 __all__ = [
     "ObserverDesign",
@@ -195,7 +196,7 @@ def riccati_residual(design: ObserverDesign, Q, R) -> float:
 def _rows(a, M, out):
     """Out = a @ M[0] (M shared: (1, p, q)) or out[i] = a[i] @ M[i] (M per element: (N, p, q))."""
     if M.shape[0] == 1:
-        out[:] = a @ M[0]
+        product_into(a, M[0], out)
     else:
         for i in range(a.shape[0]):
             out[i : i + 1] = a[i : i + 1] @ M[i]
@@ -207,13 +208,14 @@ def observe(st, y):
 
     ``y`` is the sensors' output (N, 4); x_hat, z_hat and e_hat are written into the state.
     """
-    st.meas[:] = y @ st.select
-    st.innov[:] = st.meas - st.xp @ st.c_t
+    product_into(y, st.select, st.meas)  # meas = y @ select
+    product_into(st.xp, st.c_t, st.innov)  # innov = meas - xp @ c_t
+    np.subtract(st.meas, st.innov, st.innov)
     _rows(st.innov, st.m_t, st.corr)
-    st.xf[:] = st.xp + st.corr
-    st.xhat[:] = st.xf @ st.to_x
-    st.zhat[:] = st.xf @ st.to_z
-    st.ehat[:] = st.xf @ st.to_e
+    np.add(st.xp, st.corr, st.xf)  # xf = xp + corr
+    product_into(st.xf, st.to_x, st.xhat)  # xhat = xf @ to_x
+    product_into(st.xf, st.to_z, st.zhat)  # zhat = xf @ to_z
+    product_into(st.xf, st.to_e, st.ehat)  # ehat = xf @ to_e
 
 
 @jit.kernel
@@ -230,7 +232,7 @@ def predict(st, u):
         applied = np.minimum(np.maximum(applied, -st.limit), st.limit)
     st.count[0] = k + 1
     _rows(st.xf, st.phi_t, st.xp)
-    st.xp[:] = st.xp + applied.reshape(-1, 1) * st.gam
+    np.add(st.xp, applied.reshape(-1, 1) * st.gam, st.xp)  # xp = xp + applied.reshape(-1, 1) * gam
 
 
 #: the kernel state of a linear observer (matrices transposed for row-vector products; per element

@@ -98,6 +98,8 @@ class LaggedLinearPlant:
         self._map: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # set by disturbance_offsets
         self._ring = int(self.delays.max()) + 1
         self._idx = np.arange(self.batch)
+        self._delay_range = int(self.delays.min()), int(self.delays.max())
+        self._uniform_delay = self._delay_range[0] == self._delay_range[1]
         self.reset()
 
     def period_map(self, substeps: int = 1):
@@ -145,9 +147,16 @@ class LaggedLinearPlant:
     def advance(self, u: np.ndarray, disturbance: np.ndarray) -> None:
         """One control period: command ``u`` (N,) enters the delay line; ``disturbance`` (N, 1) held."""
         k = self._k
-        self._pending[k % self._ring] = u
-        ud = self._pending[(k - self.delays) % self._ring, self._idx]
-        ud = np.where(k >= self.delays, ud, 0.0)
+        ring, (shortest, longest) = self._ring, self._delay_range
+        self._pending[k % ring] = u
+        if k < shortest:  # no delayed command has arrived anywhere
+            ud = np.zeros(self.batch)
+        elif self._uniform_delay:  # every delayed command has arrived: the row of k - d
+            ud = self._pending[(k - longest) % ring]
+        else:
+            ud = self._pending[(k - self.delays) % ring, self._idx]
+            if k < longest:
+                ud = np.where(k >= self.delays, ud, 0.0)
         assert self._map is not None, "disturbance_offsets() prepares the map before the first advance()"
         phi, gam_u, gam_d = self._map
         self.X = np.einsum("nij,nj->ni", phi, self.X) + ud[:, None] * gam_u + disturbance[:, :1] * gam_d

@@ -268,8 +268,9 @@ class AnalyticRig(_Rig):
 
     def step(self, voltage: np.ndarray, disturbance: np.ndarray) -> None:
         """Advance one exact step of ``timestep``: ``voltage`` (N,), clamped to the limit, plus ``disturbance`` (N,)."""
-        v = voltage if self.voltage_limit is None else np.clip(voltage, -self.voltage_limit, self.voltage_limit)
-        v = v + disturbance
+        lim = self.voltage_limit
+        # np.clip(voltage, -lim, lim) is min(max(voltage, -lim), lim); its wrapper costs numpy 2x the two ufuncs
+        v = voltage + disturbance if lim is None else np.minimum(np.maximum(voltage, -lim), lim) + disturbance
         if self._shared:
             self.x = self.x @ self._phiT[0] + v[:, None] * self._gam[0]
         else:

@@ -51,7 +51,7 @@ control = jit.role("control", 6)
 def observe(plant, sensors, model, x, y, noise, mref, z, r):
     """Begin a sample: the true state into ``x``, the measurement into ``y``, the reference model's z_m and r."""
     read(plant, x)
-    y[:] = measure(sensors, x, noise)
+    y[...] = measure(sensors, x, noise)
     model_step(model, mref, z, r)
 
 
