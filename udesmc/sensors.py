@@ -178,23 +178,35 @@ class Sensors:
         return self.draw(len(times))
 
 
+def _round_half_even_compiled(x, out):
+    out[:] = np.round(x)
+
+
+@jit.kernel(compiled=_round_half_even_compiled)
+def round_half_even(x, out):
+    """Out = np.round(x): to the nearest integer, halves to even; numpy's np.round is np.rint for 0 decimals."""
+    np.rint(x, out)
+
+
 @jit.kernel
 def measure_kernel(st, x_true, noise):
     """Measure one sample into ``st.out`` and return it; ``noise`` (draws, N, 2) as :meth:`Sensors.draw`."""
     out = st.out
     if st.ideal:
-        out[:] = x_true
+        out[...] = x_true
         return out
     pos = st.pos
-    pos[:] = x_true[:, :2]
+    pos[...] = x_true[:, :2]
     if st.noisy:
-        pos[:] = pos + noise[0]
+        np.add(pos, noise[0], pos)  # pos = pos + noise[0]
     if st.resolution != 0.0:
-        pos[:] = np.round(pos / st.resolution) * st.resolution
+        np.divide(pos, st.resolution, pos)  # pos = np.round(pos / resolution) * resolution
+        round_half_even(pos, pos)
+        np.multiply(pos, st.resolution, pos)
     out[:, :2] = pos
     if not st.highpass:
         if st.noisy:
-            out[:, 2:] = x_true[:, 2:] + noise[1]
+            np.add(x_true[:, 2:], noise[1], out[:, 2:])  # out[:, 2:] = x_true[:, 2:] + noise[1]
         else:
             out[:, 2:] = x_true[:, 2:]
     else:

@@ -37,6 +37,7 @@ __all__ = [
     "InputMap",
     "SMCState",
     "SMCViews",
+    "count_true",
     "exp_each",
     "load",
     "load_inputs",
@@ -131,6 +132,14 @@ def product(v, M, out):
 
 
 @jit.kernel
+def count_true(flags):
+    """Return how many of the (N,) bools ``flags`` are True (``flags.all()`` costs numpy 5x as much)."""
+    if flags.shape[0] == 1:  # read directly: numpy's call costs 10x the read
+        return 1 if flags[0] else 0
+    return np.count_nonzero(flags)
+
+
+@jit.kernel
 def load(st, y, r):
     """Write v_in = [y | f | r] into ``st.v`` (f: the previous sample's extra outputs, or ``st.fb0`` at the first)."""
     views = st.views
@@ -210,7 +219,7 @@ def step(st, t, y, decay, r, u_out, sig_out):
     if flags[HAS_DRIFT]:
         out[:, 2] -= f[DRIFT] / sb
     law, rho, eps, ext = st.law, views.rho, views.eps, st.ext
-    ext_mode = st.ext_mode[0]
+    ext_mode = int(st.ext_mode[0])  # a Python int compares at a fraction of a numpy scalar's cost
     x0, o = st.xi0, st.order
     u, sig = st.u, st.sig
     u_n, w0, w1 = views.u_n, views.work0, views.work1
@@ -227,7 +236,7 @@ def step(st, t, y, decay, r, u_out, sig_out):
         np.divide(z, eps, z)
         np.abs(z, w1)  # inside = np.abs(z) <= 1.0
         np.less_equal(w1, 1.0, inside)
-        count = np.count_nonzero(inside)
+        count = count_true(inside)
         if st.sat_reading == SAT_STANDARD or st.sat_reading == SAT_GAIN:
             saturate(z, w1)
             if st.sat_reading == SAT_STANDARD:
@@ -256,7 +265,7 @@ def step(st, t, y, decay, r, u_out, sig_out):
         np.multiply(g, views.sb, gsb)  # gsb = g * sb
         np.abs(gsb, w1)  # inside = np.abs(gsb) <= eps
         np.less_equal(w1, eps, inside)
-        count = np.count_nonzero(inside)  # inside.all() is count == N, inside.any() count > 0
+        count = count_true(inside)  # inside.all() is count == N, inside.any() count > 0
         all_inside, none_inside = count == inside.shape[0], count == 0
         fresh = flags[ANY_FRESH] != 0
         if fresh or not (all_inside and flags[ALL_INSIDE_PREV] != 0):
@@ -265,9 +274,9 @@ def step(st, t, y, decay, r, u_out, sig_out):
                 entry = inside & ~views.inside_prev
                 entered = entry & b[P_RESET]
                 rmask = b[FRESH] | entered if have_restart else entered
-                have_restart = have_restart or np.count_nonzero(entered) > 0
+                have_restart = have_restart or count_true(entered) > 0
                 bump = entry & b[P_BUMPLESS]
-                have_bump = np.count_nonzero(bump) > 0
+                have_bump = count_true(bump) > 0
                 if have_restart or have_bump:
                     restart(st, rmask if have_restart else b[FALSE], bump, have_bump)
         if none_inside:  # u_n = -rho * np.sign(gsb)

@@ -79,6 +79,11 @@ def _advance_data(st, voltage, disturbance):
     ``qfrc_applied`` on theta before each step.
     """
     act, dof, tpv, ctrl, qfrc, models, datas = st.act, st.dof, st.tpv, st.ctrl, st.qfrc, st.models, st.datas
+    if voltage.shape[0] == 1 and disturbance.shape[1] == 1:  # one plant, one physics step per period
+        ctrl[0][act] = voltage[0]
+        qfrc[0][dof] = disturbance[0, 0] * tpv[0]
+        mujoco.mj_step(models[0], datas[0])
+        return
     for j in range(disturbance.shape[1]):
         for i in range(voltage.shape[0]):
             ctrl[i][act] = voltage[i]
