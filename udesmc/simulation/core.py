@@ -103,6 +103,10 @@ class LoopCore:
         self.compiled: kernel.CompiledBody | None = None
         self.signal_names: list[tuple[str, bool]] | None = None
         self.sb = np.zeros((B, 0, N))
+        # the buffers' rows for the Python run_block (_buffer_rows), and the sb they were made with (the
+        # other buffers are made here once; sb again when the signals change)
+        self._rows: tuple[list, ...] = ()
+        self._rows_of: np.ndarray | None = None
 
     # ------------------------------------------------------------------ runs
     def start(self, x0=None, compile: bool = True) -> None:
@@ -223,12 +227,23 @@ class LoopCore:
         body = self.compiled
         states: tuple[Any, Any, Any, Any] | None = body.states if body is not None else self.python
         assert states is not None, "start() takes the role states before the first block"
-        args = (s0, s1, kb, samples, self.h, *states, self.xb, self.yb, self.ub, self.zb, self.rb, self.sb)
         inputs = (self.pending, self.dq, self.noise, self.mref, self.decay, self.cref)
         if body is not None:
-            body.run(*args, *inputs, kernel.COMPILED_RUNS)
+            buffers = (self.xb, self.yb, self.ub, self.zb, self.rb, self.sb)
+            body.run(s0, s1, kb, samples, self.h, *states, *buffers, *inputs, kernel.COMPILED_RUNS)
         else:
-            kernel.run_block(*args, *inputs, kernel.PYTHON_RUNS)
+            kernel.run_block(s0, s1, kb, samples, self.h, *states, *self._buffer_rows(), *inputs, kernel.PYTHON_RUNS)
+
+    def _buffer_rows(self) -> tuple[list, ...]:
+        """Return the rows of the buffers xb, yb, ub, zb, rb, sb as lists, for the Python run_block.
+
+        Made once per buffer (sb is made again when the signals change): a list gives a row for a
+        fifth of what numpy's indexing costs, and run_block reads the rows it writes either way.
+        """
+        buffers = (self.xb, self.yb, self.ub, self.zb, self.rb, self.sb)
+        if self._rows_of is not buffers[-1]:  # the first run, or new signal buffers
+            self._rows_of, self._rows = buffers[-1], tuple(list(buf) for buf in buffers)
+        return self._rows
 
     def applied(self, k: int) -> np.ndarray:
         """Return the command applied over the period after sample k (after its act): u_{k-d}."""

@@ -98,8 +98,9 @@ def run_block(
 ):
     """Half-samples s0 .. s1 - 1 (observe k = 2k, act k = 2k + 1) of the block whose first sample is kb.
 
-    Buffers (row j = k - kb): xb, yb (B, N, n), ub, rb (B, N), zb (B, N, nm), sb (B, S, N); block
-    inputs dq (B, N, Q), noise (B, draws, N, 2), mref, decay, cref (B, N); ``pending`` the delay ring.
+    Buffers (row j = k - kb): xb, yb (B, N, n), ub, rb (B, N), zb (B, N, nm), sb (B, S, N), or from
+    Python lists of their rows (a list's row costs a fraction of numpy's indexing); block inputs dq
+    (B, N, Q), noise (B, draws, N, 2), mref, decay, cref (B, N); ``pending`` the delay ring.
     ``n[0]`` counts the half-samples run (the tests' proof of which body ran).
     """
     for s in range(s0, s1):
