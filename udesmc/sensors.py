@@ -116,6 +116,7 @@ class Sensors:
             ideal=config.ideal,
             noisy=bool(config.noise_std_rad),
             resolution=self.resolution,
+            step=np.array([self.resolution]),
             highpass=highpass,
             xf=np.zeros((2 * N, 2)),
             cd=np.ascontiguousarray(cd.reshape(2, 1)),
@@ -123,6 +124,7 @@ class Sensors:
             ad_t=np.ascontiguousarray(ad.T),
             bd=np.ascontiguousarray(bd.reshape(1, 2)),
             pos=np.zeros((N, 2)),
+            work=np.zeros((2, N, 2)),
             out=np.zeros((N, 4)),
         )
         self._out = self.kernel_state.out
@@ -195,14 +197,15 @@ def measure_kernel(st, x_true, noise):
     if st.ideal:
         out[...] = x_true
         return out
-    pos = st.pos
-    pos[...] = x_true[:, :2]
+    pos, work = st.pos, st.work
     if st.noisy:
-        np.add(pos, noise[0], pos)  # pos = pos + noise[0]
-    if st.resolution != 0.0:
-        np.divide(pos, st.resolution, pos)  # pos = np.round(pos / resolution) * resolution
-        round_half_even(pos, pos)
-        np.multiply(pos, st.resolution, pos)
+        np.add(x_true[:, :2], noise[0], pos)  # pos = x_true[:, :2] + noise[0]
+    else:
+        pos[...] = x_true[:, :2]
+    if st.resolution != 0.0:  # pos = np.round(pos / resolution) * resolution
+        np.divide(pos, st.step, work[0])  # (never a ufunc's input as its output: that costs numpy 3x)
+        round_half_even(work[0], work[1])
+        np.multiply(work[1], st.step, pos)
     out[:, :2] = pos
     if not st.highpass:
         if st.noisy:
@@ -221,9 +224,11 @@ def _identity(st, x_true, noise):
     return x_true
 
 
-#: the sensors' kernel state: options, the high-pass filter (state as (2N, 2)), buffers
+#: the sensors' kernel state: options (``step``: the resolution as an array (1,), which a ufunc takes at a
+#: fraction of numpy's cost for a float), the high-pass filter (state as (2N, 2)), buffers (``work``: two
+#: (N, 2) for the quantisation)
 SensorState = jit.state(
-    "SensorState", "ideal noisy resolution highpass xf cd dd ad_t bd pos out", measure=measure_kernel
+    "SensorState", "ideal noisy resolution step highpass xf cd dd ad_t bd pos work out", measure=measure_kernel
 )
 #: the kernel state of "no sensors" (y = x)
 NoSensors = jit.state("NoSensors", "none", measure=_identity)

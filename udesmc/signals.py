@@ -290,6 +290,7 @@ class ReferenceModel:
             both=both,
             r_column=r.reshape(N, 1),
             work=np.zeros((N, n + m)),
+            work_r=np.zeros((N, n + m)),
         )
         self._r = np.zeros(N)
         self.reset()
@@ -381,13 +382,14 @@ def model_step(st, r, z_out, r_out):
     z, r_now = st.z, st.r
     z[...] = st.nxt  # [...] =: numpy's cheapest copy into a whole array
     r_now[...] = r
-    product_into(z, st.fused, st.both)  # both = z @ fused
-    np.multiply(st.r_column, st.fused_r, st.work)  # both += r.reshape(-1, 1) * fused_r
-    np.add(st.both, st.work, st.both)
+    product_into(z, st.fused, st.work)  # both = z @ fused + r.reshape(-1, 1) * fused_r
+    np.multiply(st.r_column, st.fused_r, st.work_r)
+    np.add(st.work, st.work_r, st.both)
     z_out[...] = z
     r_out[...] = r_now
 
 
 #: the reference model's kernel state: the fused [Ad^T | C^T] and [Bd | D], z_m now, z_m next, r, outputs,
-#: [z_m next | outputs] (of which nxt and extra are views), r as a column (a view), a work buffer
-ModelState = jit.state("ModelState", "fused fused_r z nxt r extra both r_column work", model_step=model_step)
+#: [z_m next | outputs] (of which nxt and extra are views), r as a column (a view), two work buffers (a
+#: ufunc whose output is one of its inputs costs numpy 3x)
+ModelState = jit.state("ModelState", "fused fused_r z nxt r extra both r_column work work_r", model_step=model_step)

@@ -37,6 +37,7 @@ __all__ = [
     "InputMap",
     "SMCState",
     "SMCViews",
+    "clamp",
     "count_true",
     "exp_each",
     "load",
@@ -46,7 +47,6 @@ __all__ = [
     "product_matrix",
     "redo",
     "restart",
-    "saturate",
     "step",
     "views_of",
 ]
@@ -55,9 +55,11 @@ __all__ = [
 SIGN, SAT, UDE1, UDE2, PROPOSED = (LAWS.index(name) for name in ("sign", "sat", "ude1", "ude2", "proposed"))
 #: sat readings: the positions in ``SAT_READINGS``
 SAT_STANDARD, SAT_GAIN, SAT_CONSTANT = (SAT_READINGS.index(name) for name in ("standard", "gain", "constant"))
-#: rows of ``st.f`` (float, (rows, N)): per-element gains and state, s b per element, and two work rows of
-#: :func:`step` (its temporaries, written with ``out=``: no array made per sample)
-MODIFIED, SIGMA0, S0M, RHO, EPS, U_N_PREV, DRIFT, COEF0, COEF1, SB, WORK0, WORK1 = range(12)
+#: rows of ``st.f`` (float, (rows, N)): per-element gains and state, s b per element, three work rows of
+#: :func:`step` (its temporaries, written with ``out=``: no array made per sample; never a ufunc's input and
+#: output at once, which costs numpy 3x) and the constants +1 and -1 (a ufunc takes an array at a fraction of
+#: what numpy's handling of a Python float costs it)
+MODIFIED, SIGMA0, S0M, RHO, EPS, U_N_PREV, DRIFT, COEF0, COEF1, SB, WORK0, WORK1, WORK2, PLUS_ONE, MINUS_ONE = range(15)
 #: rows of ``st.b`` (bool, (rows, N)): options, layer state, two constant rows and the work row of the layer test
 GATE_STAR, P_INTEGRATE, P_RESET, P_BUMPLESS, INSIDE_PREV, FRESH, FALSE, TRUE, INSIDE = range(9)
 #: entries of ``st.i`` (int64): the first step has run; every element was inside the layer at the last
@@ -100,16 +102,16 @@ def _surface_compiled(v, n_in, es, out):
         out[:] = v[:, :n_in] @ es
 
 
-def _saturate_compiled(z, out):
-    np.maximum(z, -1.0, out)  # numba takes a ufunc's output as a positional argument only
-    np.minimum(out, 1.0, out)
+def _clamp_compiled(z, low, high, work, out):
+    np.maximum(z, low, work)  # numba takes a ufunc's output as a positional argument only
+    np.minimum(work, high, out)
 
 
-@jit.kernel(compiled=_saturate_compiled)
-def saturate(z, out):
-    """Out = sat(z) = np.minimum(np.maximum(z, -1.0), 1.0) (np.clip's wrapper costs 2x in numpy)."""
-    np.maximum(z, -1.0, out=out)
-    np.minimum(out, 1.0, out=out)
+@jit.kernel(compiled=_clamp_compiled)
+def clamp(z, low, high, work, out):
+    """Out = np.minimum(np.maximum(z, low), high), through ``work`` (np.clip's wrapper costs numpy 2x the ufuncs)."""
+    np.maximum(z, low, out=work)
+    np.minimum(work, high, out=out)
 
 
 @jit.kernel(compiled=_surface_compiled)
@@ -222,29 +224,29 @@ def step(st, t, y, decay, r, u_out, sig_out):
     ext_mode = int(st.ext_mode[0])  # a Python int compares at a fraction of a numpy scalar's cost
     x0, o = st.xi0, st.order
     u, sig = st.u, st.sig
-    u_n, w0, w1 = views.u_n, views.work0, views.work1
+    u_n, w0, w1, w2 = views.u_n, views.work0, views.work1, views.work2
     if law == SIGN:
         np.multiply(views.star, views.sb, w0)  # u_n = -rho * np.sign(out[:, 1] * sb)
-        np.sign(w0, w0)
-        np.negative(rho, u_n)
-        np.multiply(u_n, w0, u_n)
+        np.sign(w0, w1)
+        np.negative(rho, w0)
+        np.multiply(w0, w1, u_n)
         inside = b[FALSE]
         count = 0
     elif law == SAT:
-        z, inside = w0, views.inside
-        np.multiply(views.star, views.sb, z)  # z = out[:, 1] * sb / eps
-        np.divide(z, eps, z)
-        np.abs(z, w1)  # inside = np.abs(z) <= 1.0
-        np.less_equal(w1, 1.0, inside)
+        z, inside = w1, views.inside
+        np.multiply(views.star, views.sb, w0)  # z = out[:, 1] * sb / eps
+        np.divide(w0, eps, z)
+        np.abs(z, w0)  # inside = np.abs(z) <= 1.0
+        np.less_equal(w0, views.plus_one, inside)
         count = count_true(inside)
         if st.sat_reading == SAT_STANDARD or st.sat_reading == SAT_GAIN:
-            saturate(z, w1)
+            clamp(z, views.minus_one, views.plus_one, w0, w2)  # sat(z) = np.minimum(np.maximum(z, -1.0), 1.0)
             if st.sat_reading == SAT_STANDARD:
-                np.negative(rho, u_n)  # u_n = -rho * sat(z)
+                np.negative(rho, w0)  # u_n = -rho * sat(z)
             else:
-                np.divide(rho, eps, u_n)  # u_n = -(rho / eps) * sat(z)
-                np.negative(u_n, u_n)
-            np.multiply(u_n, w1, u_n)
+                np.divide(rho, eps, w1)  # u_n = -(rho / eps) * sat(z)
+                np.negative(w1, w0)
+            np.multiply(w0, w2, u_n)
         else:  # constant: eq. (9) as printed
             u_n[...] = np.where(inside, -rho / eps, -rho * np.sign(z))
     elif law == UDE1 or law == UDE2:
@@ -252,10 +254,11 @@ def step(st, t, y, decay, r, u_out, sig_out):
             restart(st, b[FRESH], b[FALSE], False)
         if ext_mode == EXT_REPLACE:
             np.negative(ext, u_n)  # u_n = -st.ext
+        elif ext_mode == EXT_ADD:
+            np.negative(views.e, w0)  # u_n = -out[:, 3] - st.ext
+            np.subtract(w0, ext, u_n)
         else:
             np.negative(views.e, u_n)  # u_n = -out[:, 3]
-            if ext_mode == EXT_ADD:
-                np.subtract(u_n, ext, u_n)
         views.xi[...] = views.out_xi  # v[:, x0 : x0 + o] = out[:, 4 : 4 + o]
         inside = b[TRUE]
         count = inside.shape[0]
@@ -281,15 +284,16 @@ def step(st, t, y, decay, r, u_out, sig_out):
                     restart(st, rmask if have_restart else b[FALSE], bump, have_bump)
         if none_inside:  # u_n = -rho * np.sign(gsb)
             np.sign(gsb, w1)
-            np.negative(rho, u_n)
-            np.multiply(u_n, w1, u_n)
+            np.negative(rho, w2)
+            np.multiply(w2, w1, u_n)
         else:
             if ext_mode == EXT_REPLACE:
                 np.negative(ext, u_n)  # u_ude = -st.ext
+            elif ext_mode == EXT_ADD:
+                np.negative(views.e, w1)  # u_ude = -out[:, 3] - st.ext
+                np.subtract(w1, ext, u_n)
             else:
                 np.negative(views.e, u_n)  # u_ude = -out[:, 3]
-                if ext_mode == EXT_ADD:
-                    np.subtract(u_n, ext, u_n)  # u_ude = u_ude - st.ext
             if not all_inside:  # u_n = np.where(inside, u_ude, -rho * np.sign(gsb))
                 u_n[...] = np.where(inside, u_n, -rho * np.sign(gsb))
         if all_inside or st.all_integrate:
@@ -300,7 +304,8 @@ def step(st, t, y, decay, r, u_out, sig_out):
                 v[:, x0 + c] = np.where(hold, v[:, x0 + c], out[:, 4 + c])
         flags[ALL_INSIDE_PREV] = 1 if all_inside else 0
     if (law == SIGN or law == SAT) and ext_mode != EXT_NONE:
-        np.subtract(u_n, ext, u_n)  # no estimate of its own to replace: the external one is compensated
+        np.subtract(u_n, ext, w0)  # no estimate of its own to replace: the external one is compensated
+        u_n[...] = w0
     np.add(views.ueq, u_n, u)  # u = out[:, 2] + u_n
     views.inside_prev[...] = inside
     views.u_n_prev[...] = u_n
@@ -325,11 +330,11 @@ def step(st, t, y, decay, r, u_out, sig_out):
 #: views of an :data:`SMCState`'s arrays that :func:`step` and :func:`load` use, made once (for N = 1 making a
 #: view costs numpy as much as the operation on it): v's columns y, f, r, d and xi; out's f, sigma*, u_eq,
 #: e_lin and xi_next columns and its first three as rows; sig's first three rows, u_n, e and branch; f's rows
-#: rho, eps, s b, S0M, U_N_PREV and the work rows; b's INSIDE and INSIDE_PREV
+#: rho, eps, s b, S0M, U_N_PREV, the work rows and the constants; b's INSIDE and INSIDE_PREV
 SMCViews = jit.state(
     "SMCViews",
-    "y fb r d xi out_fb star ueq e out_xi out3 sig3 u_n e_sig branch rho eps sb s0m u_n_prev work0 work1 "
-    "inside inside_prev",
+    "y fb r d xi out_fb star ueq e out_xi out3 sig3 u_n e_sig branch rho eps sb s0m u_n_prev work0 work1 work2 "
+    "plus_one minus_one inside inside_prev",
 )
 
 
@@ -361,6 +366,9 @@ def views_of(st_fields: dict) -> SMCViews:
         u_n_prev=f[U_N_PREV],
         work0=f[WORK0],
         work1=f[WORK1],
+        work2=f[WORK2],
+        plus_one=f[PLUS_ONE],
+        minus_one=f[MINUS_ONE],
         inside=b[INSIDE],
         inside_prev=b[INSIDE_PREV],
     )
@@ -435,9 +443,9 @@ def new_state(self):
     n_in, nout = im.error.shape[0], M.shape[2]
     law = LAWS.index(self.config.law)
     chain = self.chain
-    f = np.zeros((12, N))
+    f = np.zeros((15, N))
     f[MODIFIED], f[RHO], f[EPS] = self.modified, self._rho if self._rho is not None else 1.0, self.eps
-    f[SB] = self.sb
+    f[SB], f[PLUS_ONE], f[MINUS_ONE] = self.sb, 1.0, -1.0
     if self.coef is not None:
         f[COEF0], f[COEF1] = self.coef[:, 0], self.coef[:, 1]
     b = np.zeros((9, N), dtype=bool)

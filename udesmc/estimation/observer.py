@@ -209,8 +209,8 @@ def observe(st, y):
     ``y`` is the sensors' output (N, 4); x_hat, z_hat and e_hat are written into the state.
     """
     product_into(y, st.select, st.meas)  # meas = y @ select
-    product_into(st.xp, st.c_t, st.innov)  # innov = meas - xp @ c_t
-    np.subtract(st.meas, st.innov, st.innov)
+    product_into(st.xp, st.c_t, st.pred)  # innov = meas - xp @ c_t
+    np.subtract(st.meas, st.pred, st.innov)
     _rows(st.innov, st.m_t, st.corr)
     np.add(st.xp, st.corr, st.xf)  # xf = xp + corr
     product_into(st.xf, st.to_x, st.xhat)  # xhat = xf @ to_x
@@ -232,14 +232,14 @@ def predict(st, u):
         applied = np.minimum(np.maximum(applied, -st.limit), st.limit)
     st.count[0] = k + 1
     _rows(st.xf, st.phi_t, st.xp)
-    np.add(st.xp, applied.reshape(-1, 1) * st.gam, st.xp)  # xp = xp + applied.reshape(-1, 1) * gam
+    st.xp[...] = st.xp + applied.reshape(-1, 1) * st.gam
 
 
 #: the kernel state of a linear observer (matrices transposed for row-vector products; per element
 #: (N, ...) or shared (1, ...) where a run's observer may differ)
 ObserverState = jit.state(
     "ObserverState",
-    "select c_t m_t phi_t gam to_x to_z to_e limit xp xf meas innov corr xhat zhat ehat hist count",
+    "select c_t m_t phi_t gam to_x to_z to_e limit xp xf meas pred innov corr xhat zhat ehat hist count",
     estimate=observe,
     predict=predict,
 )
@@ -273,6 +273,7 @@ def new_observer_state(designs, select, batch: int, limit: float, delay: int, eh
         xp=np.zeros((batch, n)),
         xf=np.zeros((batch, n)),
         meas=np.zeros((batch, nm)),
+        pred=np.zeros((batch, nm)),
         innov=np.zeros((batch, nm)),
         corr=np.zeros((batch, n)),
         xhat=np.zeros((batch, 4)),

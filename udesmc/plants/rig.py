@@ -233,6 +233,8 @@ class AnalyticRig(_Rig):
         self.batch = len(self.params)
         self.timestep = float(errors.positive("timestep", timestep))
         self.voltage_limit = None if voltage_limit is None else float(errors.positive("voltage_limit", voltage_limit))
+        limit = self.voltage_limit or 0.0
+        self._limits = np.array([-limit]), np.array([limit])  # the clamp's bounds, as arrays (see step)
         self._phi = np.zeros((self.batch, 4, 4))
         # the transposed view of the stack, as the products x @ phi^T have always been computed (a
         # C-contiguous copy would take another BLAS path and move the last bits)
@@ -268,9 +270,11 @@ class AnalyticRig(_Rig):
 
     def step(self, voltage: np.ndarray, disturbance: np.ndarray) -> None:
         """Advance one exact step of ``timestep``: ``voltage`` (N,), clamped to the limit, plus ``disturbance`` (N,)."""
-        lim = self.voltage_limit
-        # np.clip(voltage, -lim, lim) is min(max(voltage, -lim), lim); its wrapper costs numpy 2x the two ufuncs
-        v = voltage + disturbance if lim is None else np.minimum(np.maximum(voltage, -lim), lim) + disturbance
+        if self.voltage_limit is None:
+            v = voltage + disturbance
+        else:  # np.clip(voltage, -limit, limit): its wrapper, and numpy's handling of a float, cost 3x the ufuncs
+            low, high = self._limits
+            v = np.minimum(np.maximum(voltage, low), high) + disturbance
         if self._shared:
             self.x = self.x @ self._phiT[0] + v[:, None] * self._gam[0]
         else:
