@@ -243,6 +243,7 @@ class AnalyticRig(_Rig):
         for i, p in enumerate(self.params):
             self._set(i, p)
         self.x = np.zeros((self.batch, 4))
+        self._x_phi, self._v_gam = np.zeros((self.batch, 4)), np.zeros((self.batch, 4))  # the terms of step
 
     def _set(self, i: int, p: RigParameters) -> None:
         A, B = analytic.theta_alpha_model(p)
@@ -275,8 +276,10 @@ class AnalyticRig(_Rig):
         else:  # np.clip(voltage, -limit, limit): its wrapper, and numpy's handling of a float, cost 3x the ufuncs
             low, high = self._limits
             v = np.minimum(np.maximum(voltage, low), high) + disturbance
-        if self._shared:
-            self.x = self.x @ self._phiT[0] + v[:, None] * self._gam[0]
+        if self._shared:  # x = x @ phi^T + v[:, None] * gam, the products into buffers and the sum into x
+            np.matmul(self.x, self._phiT[0], out=self._x_phi)
+            np.multiply(v[:, None], self._gam[0], out=self._v_gam)
+            np.add(self._x_phi, self._v_gam, out=self.x)
         else:
             self.x = np.einsum("nj,nji->ni", self.x, self._phiT) + v[:, None] * self._gam
 
