@@ -71,6 +71,7 @@ JIT_OPTIONS: _JITOptions = {"error_model": "numpy"}
 _KERNELS: list = []  # functions marked with @kernel
 _COMPILED_FORMS: dict = {}  # function -> its implementation for numba (when numpy's form does not compile)
 _ROLES: dict = {}  # state class -> {role: kernel}
+_ROLE_TABLES: dict = {}  # role -> {state class: kernel} (what the Python stub of the role looks up)
 _STUBS: dict = {}  # role -> dispatch stub
 _COMPILED: dict = {}  # function -> numba dispatcher
 _LOCK = threading.RLock()
@@ -112,6 +113,8 @@ def state(name: str, fields: str, **roles):
     module = sys._getframe(1).f_globals.get("__name__")
     cls = collections.namedtuple(name, fields, module=module)  # type: ignore[misc]
     _ROLES[cls] = dict(roles)
+    for role_name, fn in roles.items():
+        _ROLE_TABLES.setdefault(role_name, {})[cls] = fn
     return cls
 
 
@@ -122,8 +125,9 @@ def role(name: str, nargs: int):
     """
     if name not in _STUBS:
         args = ", ".join(f"a{i}" for i in range(nargs))
-        ns: dict[str, Any] = {"_ROLES": _ROLES}  # the namespace of exec: the stub is defined into it
-        exec(f"def role_{name}(st, {args}):\n    return _ROLES[type(st)][{name!r}](st, {args})\n", ns)
+        # the namespace of exec (the stub is defined into it): the role's own table, one lookup per call
+        ns: dict[str, Any] = {"_TABLE": _ROLE_TABLES.setdefault(name, {})}
+        exec(f"def role_{name}(st, {args}):\n    return _TABLE[type(st)](st, {args})\n", ns)
         stub = ns[f"role_{name}"]
         stub.nargs = nargs
         _STUBS[name] = stub
