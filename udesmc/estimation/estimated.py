@@ -47,8 +47,7 @@ def estimated_control(st, t, y, decay, r, u_out, sig_out):
     estimate(est, y)
     n = st.n_law
     control(st.law, t, est.xhat, decay, r, u_out, sig_out[:n])
-    for j in range(4):
-        sig_out[n + j] = est.zhat[:, j]
+    sig_out[n : n + 4] = est.zhat.T  # z_hat's four components
     if st.has_e:
         sig_out[n + 4] = est.ehat
     predict(est, u_out)

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from udesmc import errors, jit
+from udesmc.control.smc_kernel import clamp
 from udesmc.lti import zoh
 from udesmc.signals import product_into
 
@@ -228,18 +229,22 @@ def predict(st, u):
     ring = st.hist.shape[0]
     st.hist[k % ring] = u
     applied = st.hist[(k + 1) % ring]
-    if st.limit > 0.0:
-        applied = np.minimum(np.maximum(applied, -st.limit), st.limit)
+    if st.limit > 0.0:  # applied = np.minimum(np.maximum(applied, -limit), limit)
+        clamp(applied, st.low, st.high, st.clamp_work, st.clamped)
+        applied = st.clamped
     st.count[0] = k + 1
-    _rows(st.xf, st.phi_t, st.xp)
-    st.xp[...] = st.xp + applied.reshape(-1, 1) * st.gam
+    _rows(st.xf, st.phi_t, st.xq)  # xp = xf @ phi_t + applied.reshape(-1, 1) * gam
+    np.multiply(applied.reshape(-1, 1), st.gam, st.ag)
+    np.add(st.xq, st.ag, st.xp)
 
 
 #: the kernel state of a linear observer (matrices transposed for row-vector products; per element
-#: (N, ...) or shared (1, ...) where a run's observer may differ)
+#: (N, ...) or shared (1, ...) where a run's observer may differ); ``low``/``high`` the voltage bounds as
+#: arrays, ``pred``, ``xq``, ``ag``, ``clamped``, ``clamp_work`` work buffers (no array made per sample)
 ObserverState = jit.state(
     "ObserverState",
-    "select c_t m_t phi_t gam to_x to_z to_e limit xp xf meas pred innov corr xhat zhat ehat hist count",
+    "select c_t m_t phi_t gam to_x to_z to_e limit low high xp xf meas pred innov corr xhat zhat ehat hist count "
+    "xq ag clamped clamp_work",
     estimate=observe,
     predict=predict,
 )
@@ -270,6 +275,8 @@ def new_observer_state(designs, select, batch: int, limit: float, delay: int, eh
         to_z=c(d0.to_z),
         to_e=c(d0.to_e),
         limit=float(limit),
+        low=np.array([-float(limit)]),
+        high=np.array([float(limit)]),
         xp=np.zeros((batch, n)),
         xf=np.zeros((batch, n)),
         meas=np.zeros((batch, nm)),
@@ -281,6 +288,10 @@ def new_observer_state(designs, select, batch: int, limit: float, delay: int, eh
         ehat=np.zeros(batch) if ehat is None else ehat,
         hist=np.zeros((int(delay) + 1, batch)),
         count=np.zeros(1, dtype=np.int64),
+        xq=np.zeros((batch, n)),
+        ag=np.zeros((batch, n)),
+        clamped=np.zeros(batch),
+        clamp_work=np.zeros(batch),
     )
 
 
