@@ -79,10 +79,12 @@ def _advance_data(st, voltage, disturbance):
     ``qfrc_applied`` on theta before each step.
     """
     act, dof, tpv, ctrl, qfrc, models, datas = st.act, st.dof, st.tpv, st.ctrl, st.qfrc, st.models, st.datas
-    if voltage.shape[0] == 1 and disturbance.shape[1] == 1:  # one plant, one physics step per period
-        ctrl[0][act] = voltage[0]
-        qfrc[0][dof] = disturbance[0, 0] * tpv[0]
-        mujoco.mj_step(models[0], datas[0])
+    if voltage.shape[0] == 1:  # one plant: its arrays taken once (the same writes before every step)
+        ctrl0, qfrc0, model0, data0, v0, tpv0 = ctrl[0], qfrc[0], models[0], datas[0], voltage[0], tpv[0]
+        for j in range(disturbance.shape[1]):
+            ctrl0[act] = v0
+            qfrc0[dof] = disturbance[0, j] * tpv0
+            mujoco.mj_step(model0, data0)
         return
     for j in range(disturbance.shape[1]):
         for i in range(voltage.shape[0]):
