@@ -37,7 +37,7 @@ from typing import cast
 import numpy as np
 
 from udesmc import errors, jit
-from udesmc.control import smc_kernel
+from udesmc.control import smc_kernel, smc_state
 from udesmc.control.defaults import SMC_DEFAULTS
 from udesmc.control.integrators import RULES as INTEGRATOR_RULES
 from udesmc.control.integrators import IntegratorChain
@@ -52,7 +52,7 @@ from udesmc.control.laws import (
     SIGNALS,
     SURFACES,
 )
-from udesmc.control.smc_kernel import InputMap
+from udesmc.control.smc_state import InputMap
 
 __all__ = [
     "BRANCH_INSIDE",
@@ -286,7 +286,7 @@ class SlidingModeController:
         if self.inputs.error.shape[1] != n:
             raise errors.ConfigError(f"inputs.error has shape {self.inputs.error.shape}; allowed: (n_in, {n})")
         self.sample_time = float(c.sample_time)
-        self.kernel_state, self._cols = smc_kernel.new_state(self)
+        self.kernel_state, self._cols = smc_state.new_state(self)
         self.v, self._M = self.kernel_state.v, self.kernel_state.M
         #: alpha as a float when it is the same for every element (cheaper exp), else None
         self._alpha_uniform = float(self.alpha[0]) if np.all(self.alpha == self.alpha[0]) else None

@@ -78,7 +78,7 @@ def law_part_from_matrix(M, order: int, sb: float, law: str, combine: str, rho: 
     """Return the sampled linear part of a paper law inside its layer from its product matrix ``M``.
 
     ``M`` is the model-following law's one product (v = [x (4), z_m (4), r, d, xi (order)] ->
-    [sigma, sigma*, u_eq, e_lin, xi_next, z_m next], :func:`udesmc.control.smc_kernel.product_matrix`); the
+    [sigma, sigma*, u_eq, e_lin, xi_next, z_m next], :func:`udesmc.control.smc_state.product_matrix`); the
     exogenous input is w = [z_m, r] (the modified surface's d is 0 from rest). ``combine`` "replace":
     u = u_eq(x_hat) - e_hat (the UDE's term replaced); "feed": u_eq + the law's own continuous part (the
     UDE's integrator chain as the kernel discretises it); "both": feed, and e_hat subtracted. Sat keeps its
