@@ -105,7 +105,7 @@ class LoopCore:
         self.sb = np.zeros((B, 0, N))
         # the buffers' rows for the Python run_block (_buffer_rows), and the sb they were made with (the
         # other buffers are made here once; sb again when the signals change)
-        self._rows: tuple[list, ...] = ()
+        self._rows: tuple[list, list, list, list, list, list] = ([], [], [], [], [], [])
         self._rows_of: np.ndarray | None = None
 
     # ------------------------------------------------------------------ runs
@@ -234,7 +234,7 @@ class LoopCore:
         else:
             kernel.run_block(s0, s1, kb, samples, self.h, *states, *self._buffer_rows(), *inputs, kernel.PYTHON_RUNS)
 
-    def _buffer_rows(self) -> tuple[list, ...]:
+    def _buffer_rows(self) -> tuple[list, list, list, list, list, list]:
         """Return the rows of the buffers xb, yb, ub, zb, rb, sb as lists, for the Python run_block.
 
         Made once per buffer (sb is made again when the signals change): a list gives a row for a
@@ -242,7 +242,8 @@ class LoopCore:
         """
         buffers = (self.xb, self.yb, self.ub, self.zb, self.rb, self.sb)
         if self._rows_of is not buffers[-1]:  # the first run, or new signal buffers
-            self._rows_of, self._rows = buffers[-1], tuple(list(buf) for buf in buffers)
+            xb, yb, ub, zb, rb, sb = (list(buf) for buf in buffers)
+            self._rows_of, self._rows = buffers[-1], (xb, yb, ub, zb, rb, sb)
         return self._rows
 
     def applied(self, k: int) -> np.ndarray:
