@@ -25,7 +25,6 @@ it as well. ``EXT_NONE`` (the default) never reads ``st.ext``: the law's numbers
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -33,15 +32,17 @@ from udesmc import jit
 from udesmc.control.laws import LAWS, SAT_READINGS, SIGNALS
 
 __all__ = [
+    "B_ROWS",
+    "F_ROWS",
     "SIGNAL_ROWS",
-    "InputMap",
     "SMCState",
+    "SMCViews",
+    "clamp",
+    "count_true",
     "exp_each",
     "load",
     "load_inputs",
-    "new_state",
     "product",
-    "product_matrix",
     "redo",
     "restart",
     "step",
@@ -51,10 +52,15 @@ __all__ = [
 SIGN, SAT, UDE1, UDE2, PROPOSED = (LAWS.index(name) for name in ("sign", "sat", "ude1", "ude2", "proposed"))
 #: sat readings: the positions in ``SAT_READINGS``
 SAT_STANDARD, SAT_GAIN, SAT_CONSTANT = (SAT_READINGS.index(name) for name in ("standard", "gain", "constant"))
-#: rows of ``st.f`` (float, (rows, N)): per-element gains and state
-MODIFIED, SIGMA0, S0M, RHO, EPS, U_N_PREV, DRIFT, COEF0, COEF1 = range(9)
-#: rows of ``st.b`` (bool, (rows, N)): options, layer state and two constant rows
-GATE_STAR, P_INTEGRATE, P_RESET, P_BUMPLESS, INSIDE_PREV, FRESH, FALSE, TRUE = range(8)
+#: rows of ``st.f`` (float, (rows, N)): per-element gains and state, s b per element, three work rows of
+#: :func:`step` (its temporaries, written with ``out=``: no array made per sample; never a ufunc's input and
+#: output at once, which costs numpy 3x) and the constants +1 and -1 (a ufunc takes an array at a fraction of
+#: what numpy's handling of a Python float costs it)
+MODIFIED, SIGMA0, S0M, RHO, EPS, U_N_PREV, DRIFT, COEF0, COEF1, SB, WORK0, WORK1, WORK2, PLUS_ONE, MINUS_ONE = range(15)
+#: rows of ``st.b`` (bool, (rows, N)): options, layer state, two constant rows and the work row of the layer test
+GATE_STAR, P_INTEGRATE, P_RESET, P_BUMPLESS, INSIDE_PREV, FRESH, FALSE, TRUE, INSIDE = range(9)
+#: the numbers of rows of ``st.f`` and ``st.b``
+F_ROWS, B_ROWS = MINUS_ONE + 1, INSIDE + 1
 #: entries of ``st.i`` (int64): the first step has run; every element was inside the layer at the last
 #: step; integrals restart at the next step somewhere; load v_in at the step; subtract a drift; steps taken
 STARTED, ALL_INSIDE_PREV, ANY_FRESH, LOAD, HAS_DRIFT, STEPS = range(6)
@@ -95,6 +101,18 @@ def _surface_compiled(v, n_in, es, out):
         out[:] = v[:, :n_in] @ es
 
 
+def _clamp_compiled(z, low, high, work, out):
+    np.maximum(z, low, work)  # numba takes a ufunc's output as a positional argument only
+    np.minimum(work, high, out)
+
+
+@jit.kernel(compiled=_clamp_compiled)
+def clamp(z, low, high, work, out):
+    """Out = np.minimum(np.maximum(z, low), high), through ``work`` (np.clip's wrapper costs numpy 2x the ufuncs)."""
+    np.maximum(z, low, out=work)
+    np.minimum(work, high, out=out)
+
+
 @jit.kernel(compiled=_surface_compiled)
 def surface(v, n_in, es, out):
     """Out = v[:, :n_in] @ es (sigma of the input v_in), by the BLAS call numpy makes for the shape."""
@@ -103,29 +121,42 @@ def surface(v, n_in, es, out):
 
 @jit.kernel(compiled=_product_compiled)
 def product(v, M, out):
-    """Out = v @ M for M of shape (1, nv, nout) (shared) or (N, nv, nout) (one per element)."""
+    """Out = v @ M for M of shape (1, nv, nout) (shared) or (N, nv, nout) (one per element).
+
+    The shared product is numpy's matmul into ``out`` (C-contiguous as the temporary of ``v @ M[0]``
+    would be: the same BLAS call).
+    """
     if M.shape[0] == 1:
-        out[:] = v @ M[0]
+        np.matmul(v, M[0], out=out)
     else:
         out[:] = np.matmul(v[:, None, :], M)[:, 0, :]
 
 
 @jit.kernel
-def load(v, out, fb0, flags, y, r, ny, nfb, extra0, has_r):
-    """Write v_in = [y | f | r] into v (f: the previous sample's extra outputs, or ``fb0`` at the first)."""
-    v[:, :ny] = y
-    if nfb:
-        if flags[STARTED]:
-            v[:, ny : ny + nfb] = out[:, extra0 : extra0 + nfb]
+def count_true(flags):
+    """Return how many of the (N,) bools ``flags`` are True (``flags.all()`` costs numpy 5x as much)."""
+    if flags.shape[0] == 1:  # read directly: numpy's call costs 10x the read
+        return 1 if flags[0] else 0
+    return np.count_nonzero(flags)
+
+
+@jit.kernel
+def load(st, y, r):
+    """Write v_in = [y | f | r] into ``st.v`` (f: the previous sample's extra outputs, or ``st.fb0`` at the first)."""
+    views = st.views
+    views.y[...] = y
+    if st.nfb:
+        if st.i[STARTED]:
+            views.fb[...] = views.out_fb
         else:
-            v[:, ny : ny + nfb] = fb0
-    if has_r:
-        v[:, ny + nfb] = r
+            views.fb[...] = st.fb0
+    if st.has_r:
+        views.r[...] = r
 
 
 def load_inputs(st, y, r):
     """:func:`load` on the state ``st``."""
-    load(st.v, st.out, st.fb0, st.i, y, r, st.ny, st.nfb, st.extra0, st.has_r)
+    load(st, y, r)
 
 
 @jit.kernel
@@ -170,101 +201,147 @@ def step(st, t, y, decay, r, u_out, sig_out):
     already in ``st.v``; ``decay`` is e^{-alpha (t - t0)} per element (the modified surface's d is
     sigma(0) times it); with ``st.i[HAS_DRIFT]`` the known s w in ``st.f[DRIFT]`` is subtracted
     from u_eq as (s w)/(s b).
+
+    The ufuncs write into the state's rows (``out=``): u_n into ``sig[3]``, the temporaries into
+    ``f[WORK0]``, ``f[WORK1]`` and ``b[INSIDE]``; each is the operation on the same values as the
+    expression in the comment beside it.
     """
-    v, out, f, b, flags, sb = st.v, st.out, st.f, st.b, st.i, st.sb
-    n_in = st.n_in
+    v, out, f, b, flags, sb, views = st.v, st.out, st.f, st.b, st.i, st.sb, st.views
     if flags[LOAD]:
-        load(v, out, st.fb0, flags, y, r, st.ny, st.nfb, st.extra0, st.has_r)
+        load(st, y, r)
     if not flags[STARTED]:
         flags[STARTED] = 1
         st.t0[0] = t
-        surface(v, n_in, st.es, f[SIGMA0])
+        surface(v, st.n_in, st.es, f[SIGMA0])
         f[S0M] = f[MODIFIED] * f[SIGMA0]
     if st.any_modified:
-        v[:, n_in] = f[S0M] * decay
+        np.multiply(views.s0m, decay, views.d)  # v[:, n_in] = f[S0M] * decay
     product(v, st.M, out)
     if flags[HAS_DRIFT]:
         out[:, 2] -= f[DRIFT] / sb
-    law, rho, eps = st.law, f[RHO], f[EPS]
-    ext_mode = st.ext_mode[0]
+    law, rho, eps, ext = st.law, views.rho, views.eps, st.ext
+    ext_mode = int(st.ext_mode[0])  # a Python int compares at a fraction of a numpy scalar's cost
     x0, o = st.xi0, st.order
+    u, sig = st.u, st.sig
+    u_n, w0, w1, w2 = views.u_n, views.work0, views.work1, views.work2
     if law == SIGN:
-        u_n = -rho * np.sign(out[:, 1] * sb)
+        np.multiply(views.star, views.sb, w0)  # u_n = -rho * np.sign(out[:, 1] * sb)
+        np.sign(w0, w1)
+        np.negative(rho, w0)
+        np.multiply(w0, w1, u_n)
         inside = b[FALSE]
+        count = 0
     elif law == SAT:
-        z = out[:, 1] * sb / eps
-        inside = np.abs(z) <= 1.0
-        if st.sat_reading == SAT_STANDARD:
-            u_n = -rho * np.minimum(np.maximum(z, -1.0), 1.0)  # sat(z); np.clip's wrapper costs 2x in numpy
-        elif st.sat_reading == SAT_GAIN:
-            u_n = -(rho / eps) * np.minimum(np.maximum(z, -1.0), 1.0)
+        z, inside = w1, views.inside
+        np.multiply(views.star, views.sb, w0)  # z = out[:, 1] * sb / eps
+        np.divide(w0, eps, z)
+        np.abs(z, w0)  # inside = np.abs(z) <= 1.0
+        np.less_equal(w0, views.plus_one, inside)
+        count = count_true(inside)
+        if st.sat_reading == SAT_STANDARD or st.sat_reading == SAT_GAIN:
+            clamp(z, views.minus_one, views.plus_one, w0, w2)  # sat(z) = np.minimum(np.maximum(z, -1.0), 1.0)
+            if st.sat_reading == SAT_STANDARD:
+                np.negative(rho, w0)  # u_n = -rho * sat(z)
+            else:
+                np.divide(rho, eps, w1)  # u_n = -(rho / eps) * sat(z)
+                np.negative(w1, w0)
+            np.multiply(w0, w2, u_n)
         else:  # constant: eq. (9) as printed
-            u_n = np.where(inside, -rho / eps, -rho * np.sign(z))
+            u_n[...] = np.where(inside, -rho / eps, -rho * np.sign(z))
     elif law == UDE1 or law == UDE2:
         if flags[ANY_FRESH]:
             restart(st, b[FRESH], b[FALSE], False)
-        u_n = -out[:, 3]
         if ext_mode == EXT_REPLACE:
-            u_n = -st.ext
+            np.negative(ext, u_n)  # u_n = -st.ext
         elif ext_mode == EXT_ADD:
-            u_n = u_n - st.ext
-        v[:, x0 : x0 + o] = out[:, 4 : 4 + o]
-        inside = b[TRUE]
-    else:  # proposed, eq. (31)-(32)
-        g = out[:, 1] if st.all_gate_star else np.where(b[GATE_STAR], out[:, 1], out[:, 0])
-        gsb = g * sb
-        inside = np.abs(gsb) <= eps
-        all_inside = inside.all()
-        if not (all_inside and flags[ALL_INSIDE_PREV] != 0) or flags[ANY_FRESH]:
-            have_restart = flags[ANY_FRESH] != 0
-            entry = inside & ~b[INSIDE_PREV]
-            entered = entry & b[P_RESET]
-            rmask = b[FRESH] | entered if have_restart else entered
-            have_restart = have_restart or entered.any()
-            bump = entry & b[P_BUMPLESS]
-            have_bump = bump.any()
-            if have_restart or have_bump:
-                restart(st, rmask if have_restart else b[FALSE], bump, have_bump)
-        u_ude = -out[:, 3]
-        if ext_mode == EXT_REPLACE:
-            u_ude = -st.ext
-        elif ext_mode == EXT_ADD:
-            u_ude = u_ude - st.ext
-        u_n = u_ude if all_inside else np.where(inside, u_ude, -rho * np.sign(gsb))
-        if all_inside or st.all_integrate:
-            v[:, x0 : x0 + o] = out[:, 4 : 4 + o]
+            np.negative(views.e, w0)  # u_n = -out[:, 3] - st.ext
+            np.subtract(w0, ext, u_n)
         else:
+            np.negative(views.e, u_n)  # u_n = -out[:, 3]
+        views.xi[...] = views.out_xi  # v[:, x0 : x0 + o] = out[:, 4 : 4 + o]
+        inside = b[TRUE]
+        count = inside.shape[0]
+    else:  # proposed, eq. (31)-(32)
+        g = views.star if st.all_gate_star else np.where(b[GATE_STAR], views.star, out[:, 0])
+        gsb, inside = w0, views.inside
+        np.multiply(g, views.sb, gsb)  # gsb = g * sb
+        np.abs(gsb, w1)  # inside = np.abs(gsb) <= eps
+        np.less_equal(w1, eps, inside)
+        count = count_true(inside)  # inside.all() is count == N, inside.any() count > 0
+        all_inside, none_inside = count == inside.shape[0], count == 0
+        fresh = flags[ANY_FRESH] != 0
+        if fresh or not (all_inside and flags[ALL_INSIDE_PREV] != 0):
+            if fresh or not none_inside:  # else no element is inside: none entered the layer, none restarts
+                have_restart = fresh
+                entry = inside & ~views.inside_prev
+                entered = entry & b[P_RESET]
+                rmask = b[FRESH] | entered if have_restart else entered
+                have_restart = have_restart or count_true(entered) > 0
+                bump = entry & b[P_BUMPLESS]
+                have_bump = count_true(bump) > 0
+                if have_restart or have_bump:
+                    restart(st, rmask if have_restart else b[FALSE], bump, have_bump)
+        if none_inside:  # u_n = -rho * np.sign(gsb)
+            np.sign(gsb, w1)
+            np.negative(rho, w2)
+            np.multiply(w2, w1, u_n)
+        else:
+            if ext_mode == EXT_REPLACE:
+                np.negative(ext, u_n)  # u_ude = -st.ext
+            elif ext_mode == EXT_ADD:
+                np.negative(views.e, w1)  # u_ude = -out[:, 3] - st.ext
+                np.subtract(w1, ext, u_n)
+            else:
+                np.negative(views.e, u_n)  # u_ude = -out[:, 3]
+            if not all_inside:  # u_n = np.where(inside, u_ude, -rho * np.sign(gsb))
+                u_n[...] = np.where(inside, u_n, -rho * np.sign(gsb))
+        if all_inside or st.all_integrate:
+            views.xi[...] = views.out_xi  # v[:, x0 : x0 + o] = out[:, 4 : 4 + o]
+        elif not (none_inside and st.none_integrate):  # else every integrator holds
             hold = ~(inside | b[P_INTEGRATE])
             for c in range(o):
                 v[:, x0 + c] = np.where(hold, v[:, x0 + c], out[:, 4 + c])
         flags[ALL_INSIDE_PREV] = 1 if all_inside else 0
     if (law == SIGN or law == SAT) and ext_mode != EXT_NONE:
-        u_n = u_n - st.ext  # no estimate of its own to replace: the external one is compensated
-    u, sig = st.u, st.sig
-    u[:] = out[:, 2] + u_n
-    b[INSIDE_PREV] = inside
-    f[U_N_PREV] = u_n
-    sig[0] = out[:, 0]
-    sig[1] = out[:, 1]
-    sig[2] = out[:, 2]
-    sig[3] = u_n
+        np.subtract(u_n, ext, w0)  # no estimate of its own to replace: the external one is compensated
+        u_n[...] = w0
+    np.add(views.ueq, u_n, u)  # u = out[:, 2] + u_n
+    views.inside_prev[...] = inside
+    views.u_n_prev[...] = u_n
+    views.sig3[...] = views.out3  # sig[0], sig[1], sig[2] = sigma, sigma*, u_eq (sig[3] is u_n already)
     if ext_mode == EXT_REPLACE or (ext_mode == EXT_ADD and not o):
-        sig[4] = st.ext  # the estimate the law applies
+        views.e_sig[...] = ext  # the estimate the law applies
     elif ext_mode == EXT_ADD:
-        sig[4] = out[:, 3] + st.ext
+        np.add(views.e, ext, views.e_sig)
     elif o:
-        sig[4] = out[:, 3]
-    sig[5] = ~inside
+        views.e_sig[...] = views.e  # sig[4] = out[:, 3]
+    if count == inside.shape[0]:  # sig[5] = ~inside (the branch: 1.0 outside)
+        views.branch[...] = 0.0
+    elif count == 0:
+        views.branch[...] = 1.0
+    else:
+        views.branch[...] = ~inside
     flags[STEPS] += 1
-    u_out[:] = u
-    sig_out[:] = sig
+    u_out[...] = u
+    sig_out[...] = sig
+
+
+#: views of an :data:`SMCState`'s arrays that :func:`step` and :func:`load` use, made once (for N = 1 making a
+#: view costs numpy as much as the operation on it): v's columns y, f, r, d and xi; out's f, sigma*, u_eq,
+#: e_lin and xi_next columns and its first three as rows; sig's first three rows, u_n, e and branch; f's rows
+#: rho, eps, s b, S0M, U_N_PREV, the work rows and the constants; b's INSIDE and INSIDE_PREV
+SMCViews = jit.state(
+    "SMCViews",
+    "y fb r d xi out_fb star ueq e out_xi out3 sig3 u_n e_sig branch rho eps sb s0m u_n_prev work0 work1 work2 "
+    "plus_one minus_one inside inside_prev",
+)
 
 
 #: the controller's kernel state (arrays packed so that a compiled call passes few of them)
 SMCState = jit.state(
     "SMCState",
     "law sat_reading sb n_in ny nfb has_r extra0 xi0 order any_modified all_gate_star all_integrate "
-    "v M out es f b i t0 dd cd_inv_t fb0 u sig ext ext_mode",
+    "none_integrate v M out es f b i t0 dd cd_inv_t fb0 u sig ext ext_mode views",
     control=step,
 )
 
@@ -279,120 +356,3 @@ def use_external(st, mode: int) -> np.ndarray:
         raise ValueError(f"external estimate mode = {mode!r} is not allowed; allowed: 0, 1, 2")
     st.ext_mode[0] = mode
     return st.ext
-
-
-def product_matrix(self):
-    """Return (M, cols) of the controller ``self``.
-
-    M (1 or N, nv, nout) of out = v @ M, v = [v_in | d | xi], with the columns
-    [sigma, sigma*, u_eq, e_lin, xi_next, extra]; cols names the slices of v and out.
-    """
-    N, o, sb = self.batch, self.order, self.sb
-    E, drift, extra = self.inputs.error, self.inputs.drift, self.inputs.extra
-    n_in, m = E.shape[0], extra.shape[1]
-    Es = E @ self.s  # sigma = v_in . Es
-    EsA = E @ self.sA + drift  # s A e + s w = v_in . EsA
-    nv, nout = n_in + 1 + o, 4 + o + m
-    cols = {
-        "in": slice(0, n_in),
-        "d": n_in,
-        "xi": slice(n_in + 1, n_in + 1 + o),
-        "xi_next": slice(4, 4 + o),
-        "extra": slice(4 + o, 4 + o + m),
-    }
-    M = np.zeros((N, nv, nout))
-    M[:, :n_in, 0] = Es
-    M[:, :n_in, 1] = Es
-    M[:, n_in, 1] = -1.0  # sigma* = sigma - d (eq. 21); d = 0 on the conventional surface
-    # u_eq = -(sb)^-1 (s A e + s w + alpha d + k sigma*) (eq. 7, 24, 31)
-    M[:, :n_in, 2] = -(EsA[None, :] + self.k[:, None] * Es[None, :]) / sb
-    M[:, n_in, 2] = -(self.alpha - self.k) / sb
-    if o:
-        gs, gx = self.ude_gain_sigma, self.ude_gain_state
-        ad, bd = self.chain.ad, self.chain.bd
-        M[:, :n_in, 3] = gs[:, None] * Es[None, :]  # UDE estimate, eq. (25)/(30)
-        M[:, n_in, 3] = -gs
-        M[:, n_in + 1 :, 3] = gx
-        M[:, :n_in, 4 : 4 + o] = Es[:, None] * bd[None, :]  # xi_next = Ad xi + Bd sigma*
-        M[:, n_in, 4 : 4 + o] = -bd
-        M[:, n_in + 1 :, 4 : 4 + o] = ad.T
-    if m:
-        M[:, :n_in, 4 + o :] = extra
-    return (np.ascontiguousarray(M[:1]) if np.all(M == M[:1]) else M), cols
-
-
-def new_state(self):
-    """(SMCState, cols) of the controller ``self`` (a SlidingModeController), arrays allocated once."""
-    N, o = self.batch, self.order
-    M, cols = product_matrix(self)
-    im = self.inputs
-    n_in, nout = im.error.shape[0], M.shape[2]
-    law = LAWS.index(self.config.law)
-    chain = self.chain
-    f = np.zeros((9, N))
-    f[MODIFIED], f[RHO], f[EPS] = self.modified, self._rho if self._rho is not None else 1.0, self.eps
-    if self.coef is not None:
-        f[COEF0], f[COEF1] = self.coef[:, 0], self.coef[:, 1]
-    b = np.zeros((8, N), dtype=bool)
-    b[GATE_STAR], b[P_INTEGRATE], b[P_RESET], b[P_BUMPLESS] = (
-        self.gate_star,
-        self.policy_integrate,
-        self.policy_reset,
-        self.policy_bumpless,
-    )
-    st = SMCState(
-        law=law,
-        sat_reading=SAT_READINGS.index(self.config.sat_reading),
-        sb=self.sb,
-        n_in=n_in,
-        ny=n_in - im.feedback - int(im.reference),
-        nfb=im.feedback,
-        has_r=bool(im.reference),
-        extra0=4 + o,
-        xi0=n_in + 1,
-        order=o,
-        any_modified=bool(self.modified.any()),
-        all_gate_star=bool(self.gate_star.all()),
-        all_integrate=bool(self.policy_integrate.all()),
-        v=np.zeros((N, n_in + 1 + o)),
-        M=M,
-        out=np.zeros((N, nout)),
-        es=im.error @ self.s,
-        f=f,
-        b=b,
-        i=np.zeros(6, dtype=np.int64),
-        t0=np.zeros(1),
-        dd=chain.dd if chain is not None else np.zeros(0),
-        cd_inv_t=np.ascontiguousarray(chain._cd_inv.T) if chain is not None else np.zeros((0, 0)),
-        fb0=np.zeros((N, im.feedback)),
-        u=np.zeros(N),
-        sig=np.zeros((len(SIGNAL_ROWS), N)),
-        ext=np.zeros(N),
-        ext_mode=np.zeros(1, dtype=np.int64),
-    )
-    return st, cols
-
-
-@dataclass(frozen=True)
-class InputMap:
-    """How a controller's input vector v_in (N, n_in) feeds the sliding-mode law.
-
-    ``error`` (n_in, n): the law's state e = v_in @ error; ``drift`` (n_in,):
-    the known drift of sigma, s w = v_in @ drift; ``extra`` (n_in, m): further
-    linear outputs v_in @ extra computed in the same product (the next
-    reference-model state of the model-following form). v_in is laid out as
-    [y | f | r]: the controller's input y, then ``feedback`` columns f that
-    are the first ``feedback`` extra outputs of the previous sample, then the
-    reference r when ``reference`` (:func:`udesmc.control.smc_kernel.load_inputs`).
-    """
-
-    error: np.ndarray
-    drift: np.ndarray
-    extra: np.ndarray
-    feedback: int = 0
-    reference: bool = False
-
-    @classmethod
-    def identity(cls, n: int) -> InputMap:
-        """Return the map of a controller whose input is the state itself (no drift, no extra outputs)."""
-        return cls(np.eye(n), np.zeros(n), np.zeros((n, 0)))

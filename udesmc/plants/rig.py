@@ -154,6 +154,15 @@ class MujocoRig(_Rig):
         """
         return self.engine.kernel()
 
+    def python_kernel(self):
+        """Return the role state of the Python loop, or None (the loop calls :meth:`state` and :meth:`advance`).
+
+        The loop stepping's :data:`~udesmc.plants.mujoco_stepping.DataState`: its ``read`` and ``advance``
+        are what :meth:`state` and :meth:`advance` run, without the calls in between.
+        """
+        kernel = getattr(self.engine, "python_kernel", None)
+        return kernel() if kernel is not None else None
+
     def step(self, voltage: np.ndarray, disturbance: np.ndarray) -> None:
         """Advance one physics step with ``voltage`` (N,) and the disturbance ``disturbance`` (N,)."""
         self.advance(voltage, np.asarray(disturbance)[:, None])
@@ -224,6 +233,8 @@ class AnalyticRig(_Rig):
         self.batch = len(self.params)
         self.timestep = float(errors.positive("timestep", timestep))
         self.voltage_limit = None if voltage_limit is None else float(errors.positive("voltage_limit", voltage_limit))
+        limit = self.voltage_limit or 0.0
+        self._limits = np.array([-limit]), np.array([limit])  # the clamp's bounds, as arrays (see step)
         self._phi = np.zeros((self.batch, 4, 4))
         # the transposed view of the stack, as the products x @ phi^T have always been computed (a
         # C-contiguous copy would take another BLAS path and move the last bits)
@@ -232,6 +243,7 @@ class AnalyticRig(_Rig):
         for i, p in enumerate(self.params):
             self._set(i, p)
         self.x = np.zeros((self.batch, 4))
+        self._x_phi, self._v_gam = np.zeros((self.batch, 4)), np.zeros((self.batch, 4))  # the terms of step
 
     def _set(self, i: int, p: RigParameters) -> None:
         A, B = analytic.theta_alpha_model(p)
@@ -259,10 +271,15 @@ class AnalyticRig(_Rig):
 
     def step(self, voltage: np.ndarray, disturbance: np.ndarray) -> None:
         """Advance one exact step of ``timestep``: ``voltage`` (N,), clamped to the limit, plus ``disturbance`` (N,)."""
-        v = voltage if self.voltage_limit is None else np.clip(voltage, -self.voltage_limit, self.voltage_limit)
-        v = v + disturbance
-        if self._shared:
-            self.x = self.x @ self._phiT[0] + v[:, None] * self._gam[0]
+        if self.voltage_limit is None:
+            v = voltage + disturbance
+        else:  # np.clip(voltage, -limit, limit): its wrapper, and numpy's handling of a float, cost 3x the ufuncs
+            low, high = self._limits
+            v = np.minimum(np.maximum(voltage, low), high) + disturbance
+        if self._shared:  # x = x @ phi^T + v[:, None] * gam, the products into buffers and the sum into x
+            np.matmul(self.x, self._phiT[0], out=self._x_phi)
+            np.multiply(v[:, None], self._gam[0], out=self._v_gam)
+            np.add(self._x_phi, self._v_gam, out=self.x)
         else:
             self.x = np.einsum("nj,nji->ni", self.x, self._phiT) + v[:, None] * self._gam
 
