@@ -199,8 +199,13 @@ def test_a_messy_quarc_record_in_degrees_is_identified_with_its_offset(tmp_path,
         scale = 0.01 if name.endswith("_offset") else 0.002 if name.endswith("_drift") else abs(truth[name])
         tolerance = 0.2 if name.endswith("_drift") else 0.02
         assert abs(e["value"] - truth[name]) <= tolerance * scale, (name, e)
-    # every truth inside its interval: each window's start is fitted with the keys (docs/identification.md,
-    # "Intervals": with the starts taken from the data, the friction and the drift missed theirs on this record)
+    # every truth inside its interval on this record. With the 2 % above, a pin of noise seed 3, not a coverage
+    # claim: 8 honest 95 % intervals all hold the truth on about 2 records of 3 (0.95^8). Seeds 1-5 of this
+    # record, 2026-12-20: 1 and 3 pass; on 2 the Coulomb friction's interval starts at 0.030012 (truth 0.03), on 5
+    # the input gain's at 0.90033 (truth 0.9), and on 4 the delay's estimate is 2.25 % off. The coverage (95.0 %
+    # of 80 intervals over 10 seeds of this kind of record) is benchmarks/identify_coverage.py's
+    # (docs/identification.md, "Intervals and their coverage"). With the starts taken from the data, the
+    # friction and the drift missed theirs on this record.
     for name, e in doc["parameters"].items():
         assert e["low95"] <= truth[name] <= e["high95"], (name, e)
     for c in ("theta", "alpha"):
