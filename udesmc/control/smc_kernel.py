@@ -46,6 +46,7 @@ __all__ = [
     "redo",
     "restart",
     "step",
+    "ude_term",
 ]
 
 #: law codes: the positions in ``LAWS`` (udesmc.control.laws)
@@ -138,6 +139,18 @@ def count_true(flags):
     if flags.shape[0] == 1:  # read directly: numpy's call costs 10x the read
         return 1 if flags[0] else 0
     return np.count_nonzero(flags)
+
+
+@jit.kernel
+def ude_term(e, ext, ext_mode, work, out):
+    """Write the UDE's term of u_n into ``out``: -e (the law's estimate), -ext (EXT_REPLACE), -e - ext (EXT_ADD)."""
+    if ext_mode == EXT_REPLACE:
+        np.negative(ext, out)
+    elif ext_mode == EXT_ADD:
+        np.negative(e, work)
+        np.subtract(work, ext, out)
+    else:
+        np.negative(e, out)
 
 
 @jit.kernel
@@ -251,13 +264,7 @@ def step(st, t, y, decay, r, u_out, sig_out):
     elif law == UDE1 or law == UDE2:
         if flags[ANY_FRESH]:
             restart(st, b[FRESH], b[FALSE], False)
-        if ext_mode == EXT_REPLACE:
-            np.negative(ext, u_n)  # u_n = -st.ext
-        elif ext_mode == EXT_ADD:
-            np.negative(views.e, w0)  # u_n = -out[:, 3] - st.ext
-            np.subtract(w0, ext, u_n)
-        else:
-            np.negative(views.e, u_n)  # u_n = -out[:, 3]
+        ude_term(views.e, ext, ext_mode, w0, u_n)
         views.xi[...] = views.out_xi  # v[:, x0 : x0 + o] = out[:, 4 : 4 + o]
         inside = b[TRUE]
         count = inside.shape[0]
@@ -286,13 +293,7 @@ def step(st, t, y, decay, r, u_out, sig_out):
             np.negative(rho, w2)
             np.multiply(w2, w1, u_n)
         else:
-            if ext_mode == EXT_REPLACE:
-                np.negative(ext, u_n)  # u_ude = -st.ext
-            elif ext_mode == EXT_ADD:
-                np.negative(views.e, w1)  # u_ude = -out[:, 3] - st.ext
-                np.subtract(w1, ext, u_n)
-            else:
-                np.negative(views.e, u_n)  # u_ude = -out[:, 3]
+            ude_term(views.e, ext, ext_mode, w1, u_n)  # u_ude
             if not all_inside:  # u_n = np.where(inside, u_ude, -rho * np.sign(gsb))
                 u_n[...] = np.where(inside, u_n, -rho * np.sign(gsb))
         if all_inside or st.all_integrate:
