@@ -49,11 +49,12 @@ AFTER_FAULT_S = 10.0
 #: how long the process may take to reach the stage under test (imports and a short run, loaded machine)
 TO_STAGE_S = 120.0
 
-#: the driver: `python -c DRIVER MARKER STAGE [udesmc arguments]`
+#: the driver: `python -c DRIVER MARKER STAGE[=SECONDS] [udesmc arguments]`; SECONDS (stages "writing" and
+#: "encoding") replaces the product's limit that the stage sits out, so that a test waits for it a short time
 DRIVER = textwrap.dedent(
     """
     import errno, os, sys, threading
-    marker, stage, argv = sys.argv[1], sys.argv[2], sys.argv[3:]
+    marker, (stage, _, seconds), argv = sys.argv[1], sys.argv[2].partition("="), sys.argv[3:]
 
     def mark(what):
         with open(marker + ".tmp", "w") as fh:
@@ -83,12 +84,17 @@ DRIVER = textwrap.dedent(
             mark("writing")
             block()
         files._write_piece = piece
+        if seconds:  # "writing=S": the stall limit S instead of files.STALL_S (read when write_new is called)
+            files.STALL_S = float(seconds)
     elif stage == "encoding":
         import rerun
         def flush(self, *args, **kwargs):
             mark("encoding")
             block()
         rerun.RecordingStream.flush = flush
+        if seconds:  # "encoding=S": the encoding's deadline S instead of rrd.ENCODE_DEADLINE_S (read at the call)
+            from udesmc.recording import rrd
+            rrd.ENCODE_DEADLINE_S = float(seconds)
     elif stage == "simulating":
         from udesmc.testbed import run
         real_call = run._Progress.__call__
@@ -213,14 +219,15 @@ def zygote():
 
 @pytest.fixture
 def start(zygote):
-    """``start(tmp_path, stage, *udesmc arguments) -> (process, marker)``; a child still running at the end is
-    killed."""
+    """``start(tmp_path, stage, *udesmc arguments, limit_s=None) -> (process, marker)``; ``limit_s`` is the
+    stage's limit in the child (:data:`DRIVER`); a child still running at the end is killed."""
     children = []
 
-    def start_(tmp_path, stage: str, *args: str):
+    def start_(tmp_path, stage: str, *args: str, limit_s: float | None = None):
         marker = tmp_path / f"marker-{stage}"
         env = {} if stage == "simulating" else {"UDESMC_JIT": "0"}
-        children.append(_Forked(zygote, tmp_path, env, [str(marker), stage, *args]))
+        spec = stage if limit_s is None else f"{stage}={limit_s!r}"
+        children.append(_Forked(zygote, tmp_path, env, [str(marker), spec, *args]))
         return children[-1], marker
 
     yield start_
@@ -320,16 +327,23 @@ def test_an_io_error_while_writing_is_exit_5_naming_the_file_and_keeps_the_folde
     _as_it_was(folder)
 
 
+#: the limit a child sits out in the two tests of a stalled stage (the product's defaults are checked against
+#: AFTER_FAULT_S separately): the same code path as the default's, without waiting seconds for it
+SHORT_LIMIT_S = 0.5
+
+
 def test_a_write_that_does_not_finish_ends_the_run_within_10_s_with_exit_5(tmp_path, start):
     """The write of run.rrd blocks for ever (a file system that stopped answering): the command gives up
-    after files.STALL_S without progress, exit 5, one line, the existing folder as it was."""
+    after files.STALL_S without progress, exit 5, one line, the existing folder as it was. The child runs
+    with files.STALL_S = SHORT_LIMIT_S (write_new reads it when it is called) and its message names that
+    value; the default files.STALL_S is below the issue's 10 s."""
     folder = _existing(tmp_path)
-    proc, marker = start(tmp_path, "writing", "run", *SHORT, "--out", str(folder))
+    proc, marker = start(tmp_path, "writing", "run", *SHORT, "--out", str(folder), limit_s=SHORT_LIMIT_S)
     _wait_for_marker(proc, marker)
     rc, err, _ = _finish(proc, AFTER_FAULT_S)
-    assert files.STALL_S < AFTER_FAULT_S
+    assert SHORT_LIMIT_S < files.STALL_S < AFTER_FAULT_S
     assert rc == 5 and err == [
-        f"udesmc: error: cannot write '{folder / 'run.rrd'}': the write made no progress for {files.STALL_S:g} s "
+        f"udesmc: error: cannot write '{folder / 'run.rrd'}': the write made no progress for {SHORT_LIMIT_S:g} s "
         "(the file system does not respond); nothing written"
     ], err
     _as_it_was(folder)
@@ -337,15 +351,23 @@ def test_a_write_that_does_not_finish_ends_the_run_within_10_s_with_exit_5(tmp_p
 
 def test_an_encoding_of_the_recording_that_does_not_finish_ends_the_run_within_10_s_with_exit_5(tmp_path, start):
     """Rerun's flush of the encoded recording never returns: the command stops at the encoding's deadline
-    (udesmc.recording.rrd.ENCODE_DEADLINE_S plus its share per sample), exit 5, one line naming run.rrd."""
+    (udesmc.recording.rrd.ENCODE_DEADLINE_S plus its share per sample), exit 5, one line naming run.rrd.
+    The child runs with ENCODE_DEADLINE_S = SHORT_LIMIT_S (encode_recording reads it when it is called); its
+    message names the deadline used, SHORT_LIMIT_S plus the share per sample, and the default
+    ENCODE_DEADLINE_S plus the same share is below the issue's 10 s."""
+    from udesmc.recording import rrd
+
     folder = _existing(tmp_path)
-    proc, marker = start(tmp_path, "encoding", "run", *SHORT, "--out", str(folder))
+    proc, marker = start(tmp_path, "encoding", "run", *SHORT, "--out", str(folder), limit_s=SHORT_LIMIT_S)
     _wait_for_marker(proc, marker)
     rc, err, _ = _finish(proc, AFTER_FAULT_S)
     assert rc == 5 and len(err) == 1, err
-    assert err[0].startswith(
-        f"udesmc: error: cannot write '{folder / 'run.rrd'}': encoding the recording did not finish"
-    )
+    head = f"udesmc: error: cannot write '{folder / 'run.rrd'}': encoding the recording did not finish within "
+    assert err[0].startswith(head) and err[0].endswith(" s; nothing written"), err
+    used_s = float(err[0].removeprefix(head).removesuffix(" s; nothing written"))
+    share_s = used_s - SHORT_LIMIT_S
+    assert 0 <= share_s < 1 and SHORT_LIMIT_S < rrd.ENCODE_DEADLINE_S
+    assert rrd.ENCODE_DEADLINE_S + share_s < AFTER_FAULT_S
     _as_it_was(folder)
 
 

@@ -72,7 +72,7 @@ def _wait(job: _Job, shown, stall_s: float | None, deadline_s: float | None, wha
             raise OutputError(shown, f"{what} did not finish within {deadline_s:g} s")
 
 
-def write_new(path, data, *, name=None, stall_s: float = STALL_S) -> None:
+def write_new(path, data, *, name=None, stall_s: float | None = None) -> None:
     """Create ``path`` (which must not exist) with mode 0644 and write ``data`` into it.
 
     Parameters
@@ -84,8 +84,9 @@ def write_new(path, data, *, name=None, stall_s: float = STALL_S) -> None:
     name : str or os.PathLike, optional
         The file named in an error message (default ``path``): a report member's name when
         ``path`` is its hidden partial file.
-    stall_s : float
-        A write that makes no progress for this long is a fault.
+    stall_s : float, optional
+        A write that makes no progress for this long is a fault (default :data:`STALL_S`, read
+        when the call is made).
 
     Raises
     ------
@@ -96,6 +97,7 @@ def write_new(path, data, *, name=None, stall_s: float = STALL_S) -> None:
     """
     path = Path(path)
     shown = path if name is None else name
+    stall_s = STALL_S if stall_s is None else stall_s
     view = memoryview(data).cast("B")
     try:
         fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o644)
