@@ -11,6 +11,7 @@ import json
 import sys
 import textwrap
 import threading
+import time
 import types
 from pathlib import Path
 
@@ -19,6 +20,7 @@ import pytest
 
 from udesmc import errors
 from udesmc.cli import main
+from udesmc.control import registry
 from udesmc.control.guard import GuardedController
 from udesmc.control.protocol import ControllerContext
 from udesmc.control.registry import controller_class
@@ -285,19 +287,53 @@ def test_a_thread_asking_for_a_plugin_file_another_thread_is_importing_gets_the_
     """Two threads of one process (a thread pool's, a Dask worker's two threads running two points of one sweep)
     load the same file: the second waits for the first's import instead of taking the half-run module, whose
     later classes do not exist yet ("pd.py has no class 'Raises'" from tests/scale/test_sweep.py, once). The
-    first thread's import stops after class First until the second thread has asked for class Second (the
-    module's pause ends it if the second waits, as it must); the second gets Second."""
-    gate = types.SimpleNamespace(started=threading.Event(), proceed=threading.Event(), pause=0.5)
+    first thread's import stops after class First until the second thread, asking for class Second, is seen
+    waiting for the loader's lock (registry._LOAD_LOCK, observed) or has returned (a loader that does not wait:
+    then it took the half-run module); the second gets Second."""
+    gate = types.SimpleNamespace(started=threading.Event(), proceed=threading.Event(), pause=60.0)
+    waiting = threading.Event()
+
+    class ObservedLock:
+        """The loader's re-entrant lock, which says when a thread has to wait for it."""
+
+        def __init__(self):
+            self._lock = threading.RLock()
+
+        def __enter__(self):
+            if not self._lock.acquire(blocking=False):
+                waiting.set()
+                self._lock.acquire()
+            return self
+
+        def __exit__(self, *exc):
+            self._lock.release()
+
+    monkeypatch.setattr(registry, "_LOAD_LOCK", ObservedLock())
     monkeypatch.setitem(sys.modules, "plugin_gate", gate)
     path = tmp_path / "slow_import.py"
     path.write_text(SLOW_IMPORT)
-    first = {}
-    thread = threading.Thread(target=lambda: first.setdefault("cls", controller_class(f"{path}:First")))
+    first, second = {}, {}
+
+    def load(into, name):
+        try:
+            into["cls"] = controller_class(f"{path}:{name}")
+        except errors.ConfigError as exc:
+            into["error"] = exc
+
+    thread = threading.Thread(target=load, args=(first, "First"))
     thread.start()
-    assert gate.started.wait(timeout=60), "the first thread's import did not start"
+    other = threading.Thread(target=load, args=(second, "Second"))
     try:
-        second = controller_class(f"{path}:Second")  # while the first thread's import is paused
+        assert gate.started.wait(timeout=60), "the first thread's import did not start"
+        other.start()  # while the first thread's import is paused
+        end = time.monotonic() + 60
+        while not waiting.wait(0.01) and other.is_alive():
+            assert time.monotonic() < end, "the second thread neither waited for the import nor returned"
     finally:
         gate.proceed.set()
         thread.join()
+        if other.ident is not None:
+            other.join()
+    assert "error" not in second, second["error"]
+    second = second["cls"]
     assert second.__name__ == "Second" and issubclass(second, first["cls"])
