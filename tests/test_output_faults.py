@@ -11,7 +11,11 @@ as root and ``mount`` works) and injected at the one seam otherwise: ``udesmc.fi
 of the recording's encoding into memory). A process started by the test runs the console script's own code
 (``udesmc.cli.main``) through a small driver that applies the injection and writes a marker file
 when the stage is reached (the handshake, polled with a deadline: no fixed sleep, no CPU-time guess); the
-deadlines below are on the process after that moment, never a speed criterion.
+deadlines below are on the process after that moment, never a speed criterion. The two tests of a stage that
+stalls until the product's own limit (a write: ``files.STALL_S``, 5 s; an encoding: ``rrd.ENCODE_DEADLINE_S``,
+4 s) run their child with that limit set to :data:`SHORT_LIMIT_S` (both are read when the write or the encoding
+starts), assert that the message names the limit used, and check the defaults against the issue's 10 s
+separately: the same code path, without a worker sitting out seconds.
 
 Each such process is a fork of one "zygote" process per module and test process (:data:`ZYGOTE`), which has
 imported what every run imports (numpy, SciPy's signal package, MuJoCo, numba, udesmc's simulation: measured
