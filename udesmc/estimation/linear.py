@@ -34,12 +34,35 @@ __all__ = [
     "LawLinearPart",
     "Loop",
     "closed_loop",
+    "discretized",
     "exact_state",
     "largest_eigenvalue",
     "noise_rms",
     "response",
     "static_law",
 ]
+
+
+#: the discretisations :func:`discretized` keeps, by exact value (a few plants and observers at a few h)
+DISCRETIZED_CACHE = 32
+_discretized: dict = {}
+
+
+def discretized(A, B, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Return :func:`udesmc.lti.zoh` of (A, B, h), remembered by the exact values (copies: a caller may own them).
+
+    A design rule evaluates many observers and loops of one plant at one h: the plant's and the
+    extended model's discretisation are the same each time, so it is computed once (by zoh, from the
+    first caller's arrays: the same numbers).
+    """
+    A, B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
+    key = (A.shape, A.tobytes(), B.shape, B.tobytes(), float(h))
+    found = _discretized.get(key)
+    if found is None:
+        if len(_discretized) >= DISCRETIZED_CACHE:
+            _discretized.pop(next(iter(_discretized)))
+        found = _discretized[key] = zoh(A, B, h)
+    return found[0].copy(), found[1].copy()
 
 
 @dataclass(frozen=True)
@@ -88,7 +111,7 @@ def closed_loop(A, B, h: float, design, select, law: LawLinearPart, delay: int =
     y = theta + alpha: [[1], [1]]; the Kalman filter's both encoders: the identity); (4, n_m) takes it
     from the whole state (:func:`exact_state`: the law on the true state, n on all four).
     """
-    Pp, Gp = zoh(np.asarray(A, float), np.asarray(B, float).reshape(4), h)
+    Pp, Gp = discretized(np.asarray(A, float), np.asarray(B, float).reshape(4), h)
     Gp = np.asarray(Gp).reshape(4)
     S = np.asarray(select, dtype=float)
     ns = S.shape[0]
@@ -167,10 +190,13 @@ def largest_eigenvalue(M: np.ndarray, h: float) -> dict:
     return {"abs": float(abs(lam)), "hz": float(abs(np.angle(lam)) / (2 * math.pi * h)), "rate": math.log(abs(lam)) / h}
 
 
-def noise_rms(loop: Loop, h: float, variance: float, above_hz: float, points: int = 2000, output: str = "u") -> dict:
+def noise_rms(
+    loop: Loop, h: float, variance: float, above_hz: float, points: int = 2000, output: str = "u", total: bool = True
+) -> dict:
     """Return the RMS of u (V; or another ``output``) for white noise of ``variance`` on each encoder.
 
-    ``total`` and the part ``above`` ``above_hz``.
+    ``total`` and the part ``above`` ``above_hz`` (``total=False``: the part above alone, without the
+    Lyapunov equation that only the total needs).
 
     Total: sqrt(variance (c_u P c_u^T + |d_u|^2)) with P the solution of P = A P A^T + B_n B_n^T (the
     sum of the squared impulse response). Above: the band integral (1/pi) int |H|^2 dtheta over
@@ -181,19 +207,22 @@ def noise_rms(loop: Loop, h: float, variance: float, above_hz: float, points: in
 
     A, Bn, c_u, d_u = loop.A, loop.B_n, loop.c[output], loop.dn[output]
     if np.abs(np.linalg.eigvals(A)).max() >= 1.0:
-        return {"total": math.inf, "above": math.inf}
+        return {"total": math.inf, "above": math.inf} if total else {"above": math.inf}
     # a diagonal similarity that balances the rows and columns (the states span rad to V and rad/s^3):
     # the output u does not change, the Lyapunov equation becomes well conditioned
     A, (scale, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
     Bn, c_u = Bn / scale[:, None], c_u * scale
-    P = scipy.linalg.solve_discrete_lyapunov(A, Bn @ Bn.T, method="bilinear")
-    total = float(c_u @ P @ c_u + d_u @ d_u)
+    out = {}
+    if total:
+        P = scipy.linalg.solve_discrete_lyapunov(A, Bn @ Bn.T, method="bilinear")
+        out["total"] = math.sqrt(max(float(c_u @ P @ c_u + d_u @ d_u), 0.0) * variance)
     theta = np.linspace(2 * math.pi * above_hz * h, math.pi, points)
     zI = np.exp(1j * theta)[:, None, None] * np.eye(A.shape[0])[None] - A[None]
     resp = np.linalg.solve(zI, np.broadcast_to(Bn, (points, *Bn.shape)))  # (points, N, 2)
     H = np.einsum("n,pnm->pm", c_u, resp) + d_u[None, :]
     band = float(np.trapezoid((np.abs(H) ** 2).sum(axis=1), theta) / math.pi)
-    return {"total": math.sqrt(max(total, 0.0) * variance), "above": math.sqrt(max(band, 0.0) * variance)}
+    out["above"] = math.sqrt(max(band, 0.0) * variance)
+    return out
 
 
 def response(loop: Loop, w: np.ndarray, d: np.ndarray) -> dict:

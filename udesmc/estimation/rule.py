@@ -124,16 +124,18 @@ def law_part(
     return law_part_from_matrix(M, o, sb, law, combine, rho, eps_r)
 
 
-def observer_noise(design_, select, plant: RigParameters, law_lin, h: float, resolution: float, delay: int = 0):
+def observer_noise(
+    design_, select, plant: RigParameters, law_lin, h: float, resolution: float, delay: int = 0, total: bool = True
+):
     """Predict the RMS of u (V, ``total`` and ``above`` 20 Hz) from white quantisation noise q^2/12 per encoder.
 
     The loop is closed through the ``plant``. Also ``per_count_above`` (V RMS above 20 Hz per count RMS of
-    noise) and the loop's largest eigenvalue ``eig``.
+    noise) and the loop's largest eigenvalue ``eig``; ``total=False`` leaves the total out (what the rule needs).
     """
     A, B = analytic.theta_alpha_model(plant)
     loop = linear.closed_loop(A, B[:, 0], h, design_, select, law_lin, delay)
     lam = linear.largest_eigenvalue(loop.A, h)
-    n = linear.noise_rms(loop, h, resolution**2 / 12.0, HF_CUTOFF_HZ)
+    n = linear.noise_rms(loop, h, resolution**2 / 12.0, HF_CUTOFF_HZ, total=total)
     per_count = math.sqrt(12.0) * n["above"]  # the same loop for noise of one count RMS (variance q^2)
     return {**n, "per_count_above": per_count, "eig": lam}
 
@@ -152,18 +154,19 @@ def _eso_bandwidth(nominal, law, combine, h, resolution, k, tau, rho, eps, poles
     sel = select_matrix("eso")
 
     def noise(w):
-        n = observer_noise(eso_design(Az, Bz[:, 0], T, h, w, order), sel, nominal, law_lin, h, resolution, delay)
-        return n["above"]
+        d = eso_design(Az, Bz[:, 0], T, h, w, order)
+        return observer_noise(d, sel, nominal, law_lin, h, resolution, delay, total=False)["above"]
 
     grid = np.geomspace(5.0, top, 48)
-    ok = [w for w in grid if noise(w) <= budget]
-    if not ok:
+    # the largest grid point within the budget, searched from the top (the points below it are not needed)
+    ok = next((w for w in grid[::-1] if noise(w) <= budget), None)
+    if ok is None:
         raise errors.ConfigError(
             f"no ESO bandwidth between 5 and {top:g} rad/s keeps the predicted quantisation noise below "
             f"{budget:g} V above {HF_CUTOFF_HZ:g} Hz (h = {h:g} s, q = {resolution:.4g} rad); allowed: set "
             "controller.observer_bandwidth"
         )
-    lo = max(ok)
+    lo = ok
     if lo >= top:
         return float(top)
     hi = grid[np.searchsorted(grid, lo) + 1]
@@ -262,7 +265,7 @@ def separated_bandwidths(
         poles = (-w / ratio,) * 3
         law_lin = law_part(nominal, "proposed", "replace", h, k, tau, rho, 0.0, poles, design_model)
         d = eso_design(Az, Bz[:, 0], T, h, w, order)
-        return observer_noise(d, sel, nominal, law_lin, h, resolution, delay)["above"] <= budget
+        return observer_noise(d, sel, nominal, law_lin, h, resolution, delay, total=False)["above"] <= budget
 
     lo, hi = 5.0, MAX_WH / h
     if not within(lo):
