@@ -50,6 +50,7 @@ __all__ = [
     "CUBIC_INTERPOLATION",
     "MAX_REPLAY_TIMESTEP",
     "MODEL_CACHE",
+    "RESIDUAL_MEMO",
     "STARTS",
     "START_BOUNDS",
     "START_SCALES",
@@ -70,8 +71,10 @@ START_SCALES = (1e-3, 1e-3, 0.03, 0.03)
 START_BOUNDS = (0.05, 0.05, 3.0, 3.0)
 #: the name of the window starts' parameter in the toolbox's ParameterDict
 STARTS = "window_starts"
-#: models kept by the replay's cache (one per distinct value of the fitted keys)
+#: models kept by the replay's cache (one per distinct value of the fitted plant keys)
 MODEL_CACHE = 64
+#: single evaluations of the residuals the replay keeps (decision vector -> residuals)
+RESIDUAL_MEMO = 64
 
 
 def sysid():
@@ -141,6 +144,9 @@ class MujocoReplay:
         self.free_starts = bool(free_starts)
         self.start_scales = np.tile(START_SCALES, windows.count) if self.free_starts else np.zeros(0)
         self._models: dict[bytes, mujoco.MjModel] = {}
+        self._plant_keys = np.array([k.key not in keymod.RECORD_KEYS for k in self.fit], dtype=bool)
+        self._memo_single: dict[tuple, np.ndarray] = {}  # decision vector -> residuals (the last RESIDUAL_MEMO)
+        self._memo_jacobian: dict[tuple, np.ndarray] = {}  # the last multi-column evaluation
         self._rollouts: dict = {}  # (window, keys, correction) -> rollout of the last single evaluation
         self.timestep, self.substeps = replay_timestep(config, record.step)
         delay_max = max([config.plant.actuator_delay] + [k.high for k in self.fit if k.key == "plant.actuator_delay"])
@@ -194,10 +200,11 @@ class MujocoReplay:
     def model(self, x) -> mujoco.MjModel:
         """Return the rig of the decision vector ``x``, built by the builder, with the replay's step and delay buffer.
 
-        Models are cached by the values of the keys (a start correction does not change the rig).
+        Models are cached by the values of the plant's keys (a record offset or drift and a start
+        correction do not change the rig: :func:`udesmc.identify.keys.with_values` leaves them out).
         """
         keys = np.asarray(x, dtype=float)[: len(self.fit)]
-        tag = keys.tobytes()
+        tag = keys[self._plant_keys].tobytes()
         if tag not in self._models:
             if len(self._models) >= MODEL_CACHE:
                 self._models.pop(next(iter(self._models)))
@@ -215,6 +222,11 @@ class MujocoReplay:
             motor.interp = CUBIC_INTERPOLATION
         model = spec.compile()
         model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
+        # what the replay never reads, skipped (the states are the same, bit for bit): the sensors (the
+        # residual reads the state), and the collision detection of a rig none of whose geoms can collide
+        model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_SENSOR
+        if model.npair == 0 and not (np.any(model.geom_contype) or np.any(model.geom_conaffinity)):
+            model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
         return model
 
     def _build(self, params, spec=None) -> mujoco.MjModel:
@@ -333,9 +345,36 @@ class MujocoReplay:
         )
 
     def residuals(self, x) -> np.ndarray:
-        """Residuals of the decision vector(s) ``x``: (n,) -> (R,), (n, m) columns -> (R, m); one rollout batch."""
-        res, _, _ = self._model_residual(x)
-        return res
+        """Residuals of the decision vector(s) ``x``: (n,) -> (R,), (n, m) columns -> (R, m); one rollout batch.
+
+        A call made before is not rolled out again (the solver makes some twice: a trial step clamped to
+        the same point by the bounds, the Jacobian and the residual at the optimum); the replay keeps the
+        last :data:`RESIDUAL_MEMO` single evaluations and the last Jacobian. Only the same call is reused
+        (the same decision vectors in the same order), so its numbers are those of a new rollout.
+        """
+        x = self.full(x)
+        cols = x[:, None] if x.ndim == 1 else x
+        tag = (cols.shape, cols.tobytes())
+        single = cols.shape[1] == 1
+        found = self._memo_single.get(tag) if single else self._memo_jacobian.get(tag)
+        if found is not None and single and self.free_starts and not self._rolled_last(cols[:, 0]):
+            found = None  # evaluated again, so that the next Jacobian's start columns find its rollouts
+        if found is None:
+            found, _, _ = self._model_residual(cols)
+        if single:
+            self._memo_single.pop(tag, None)
+            self._memo_single[tag] = found
+            while len(self._memo_single) > RESIDUAL_MEMO:
+                self._memo_single.pop(next(iter(self._memo_single)))
+        else:
+            self._memo_jacobian = {tag: found}
+        return found[:, 0].copy() if x.ndim == 1 else found.copy(order="K")
+
+    def _rolled_last(self, x) -> bool:
+        """Tell whether ``x`` is the point of the last single rollout (whose windows the start columns reuse)."""
+        keys = x[: len(self.fit)].tobytes()
+        correction = self.starts(x)
+        return all((w, keys, correction[w].tobytes()) in self._rollouts for w in range(self.windows.count))
 
     def residual_fn(self, x, params):
         """Return the residual function :func:`mujoco.sysid.optimize` calls: ([residuals], predictions, measured)."""
