@@ -233,9 +233,18 @@ def response(loop: Loop, w: np.ndarray, d: np.ndarray) -> dict:
     K = len(d)
     X = np.zeros(loop.A.shape[0])
     out = {name: np.zeros(K) for name in loop.c}
-    At, Bw, Bd = loop.A, loop.B_w, loop.B_d
-    for k in range(K):
-        for name, c in loop.c.items():
-            out[name][k] = c @ X + (loop.dw[name] @ w[k] if w.shape[1] else 0.0)
-        X = At @ X + (Bw @ w[k] if w.shape[1] else 0.0) + Bd * d[k]
+    At, Bw = loop.A, loop.B_w
+    kicks = np.multiply.outer(d, loop.B_d)  # Bd d_k of every sample (each element one product, as in the loop)
+    rows = [(out[name], c, loop.dw[name]) for name, c in loop.c.items()]
+    if w.shape[1]:
+        for k in range(K):
+            wk = w[k]
+            for o, c, dw in rows:
+                o[k] = c @ X + dw @ wk
+            X = At @ X + Bw @ wk + kicks[k]
+    else:
+        for k in range(K):
+            for o, c, _ in rows:
+                o[k] = c @ X + 0.0
+            X = At @ X + 0.0 + kicks[k]
     return out
