@@ -16,6 +16,8 @@ set, no uncertainty factors, no friction, no delay).
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from udesmc.identify.data import Record, check_record
@@ -68,7 +70,18 @@ def true_config(seconds: float = SECONDS) -> cfgmod.TestbedConfig:
 
 
 def record(seconds: float = SECONDS) -> Record:
-    """Simulate the session on the true rig and return the record its encoders and DAC give."""
+    """Simulate the session on the true rig and return the record its encoders and DAC give.
+
+    The session is deterministic (the sensors' seed is the config's): it is simulated once per length in a
+    process (:func:`_session`) and each call returns a record of its own arrays.
+    """
+    t, voltage, angles = (a.copy() for a in _session(float(seconds)))
+    return check_record(t, voltage, angles[:, 0], angles[:, 1], where="demo")
+
+
+@functools.lru_cache(maxsize=4)
+def _session(seconds: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t, voltage, [theta, alpha] (T, 2)) of the session of ``seconds`` on the true rig, read-only."""
     from udesmc.testbed.scenario import run_scenarios
 
     config = true_config(seconds)
@@ -77,4 +90,7 @@ def record(seconds: float = SECONDS) -> Record:
     angles = np.empty((traj.t.size, 2))
     for k in range(traj.t.size):
         angles[k] = sensors.measure(traj.x[:, k])[0, :2]
-    return check_record(traj.t, traj.extra["voltage"][0], angles[:, 0], angles[:, 1], where="demo")
+    out = (np.array(traj.t, dtype=float), np.array(traj.extra["voltage"][0], dtype=float), angles)
+    for a in out:
+        a.setflags(write=False)
+    return out
