@@ -323,7 +323,7 @@ class MujocoReplay:
     def _residual(self, params, predicted, measured, model, return_pred_all, state=None, **kwargs):
         """Return the toolbox's modify_residual: (measured - (simulated + offsets)) * weights at the samples."""
         tb = self.toolbox
-        simulated = state[self._rows][:, self._qadr] + self._error(params, measured.times)
+        simulated = state[self._rows[:, None], self._qadr] + self._error(params, measured.times)
         if not np.all(np.isfinite(simulated)):
             bad = int(np.flatnonzero(~np.all(np.isfinite(simulated), axis=1))[0])
             raise FloatingPointError(f"the replay became non-finite at t = {measured.times[bad]:.6g} s")
