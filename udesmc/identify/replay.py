@@ -223,8 +223,10 @@ class MujocoReplay:
         model = spec.compile()
         model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
         # what the replay never reads, skipped (the states are the same, bit for bit): the sensors (the
-        # residual reads the state), and the collision detection of a rig none of whose geoms can collide
-        model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_SENSOR
+        # residual reads the state; unless an engine plugin could read them), and the collision detection
+        # of a rig none of whose geoms can collide
+        if model.nplugin == 0:
+            model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_SENSOR
         if model.npair == 0 and not (np.any(model.geom_contype) or np.any(model.geom_conaffinity)):
             model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
         return model
