@@ -373,8 +373,10 @@ def test_the_readme_gym_example_reproduces_udesmc_run_bit_for_bit(tmp_path, caps
     """README: "Driving it with the config's controller reproduces `udesmc run` bit for bit", with its own
     example (proposed, uncertainty=True, 4096 counts, 1 kHz). The example runs verbatim; a wrapper records
     its actions and infos. The equivalent `udesmc run --set ...` (the episode's drawn factors and reference)
-    gives the same states, commands and z_m to the bit (run_scenarios, what the command runs), the
-    command's summary.json the metrics of that trajectory, and the printed RMS(y - y_m) is the README's."""
+    gives the same states, commands and z_m to the bit (the trajectory of the command's own run_scenarios
+    call, caught as it runs, with the episode's config), the command's summary.json the metrics of that
+    trajectory, and the printed RMS(y - y_m) is the README's."""
+    from udesmc.testbed import scenario
     from udesmc.testbed.scenario import run_metrics
 
     recorded = {"u": [], "info": []}
@@ -410,14 +412,25 @@ def test_the_readme_gym_example_reproduces_udesmc_run_bit_for_bit(tmp_path, caps
         *[f"plant.uncertainty.{k}={v!r}" for k, v in episode.plant.uncertainty.items()],
     ]
     assert cfgmod.apply_overrides(cfgmod.TestbedConfig(), sets) == episode  # the equivalent `udesmc run` config
-    ref = run_scenarios([episode])
+    # the command's own run_scenarios call (what `udesmc run` runs) is the reference: its config and trajectory
+    ran = []
+
+    def recording_run_scenarios(configs, *args, **kwargs):
+        result = run_scenarios(configs, *args, **kwargs)
+        ran.append((list(configs), result))
+        return result
+
+    out = tmp_path / "run"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(scenario, "run_scenarios", recording_run_scenarios)
+        assert cli.main(["run", "--out", str(out), *[a for s in sets for a in ("--set", s)]]) == 0
+    ((configs, ref),) = ran
+    assert configs == [episode]
     states = np.array([i["state"] for i in recorded["info"]])
     z_m = np.array([i["z_m"] for i in recorded["info"]])
     assert np.array_equal(states, ref.trajectory.x[0])
     assert np.array_equal(np.array(recorded["u"]), ref.trajectory.u[0, :-1])  # the last command is not applied
     assert np.array_equal(z_m, ref.trajectory.extra["z_m"][0])
-    out = tmp_path / "run"
-    assert cli.main(["run", "--out", str(out), *[a for s in sets for a in ("--set", s)]]) == 0
     summary = json.loads((out / "summary.json").read_text())["metrics"]
     want = run_metrics(ref.trajectory, episode.plant.voltage_limit or None)[0]
     assert summary["tracking_rms"] == dict(want["tracking_rms"])
