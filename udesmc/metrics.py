@@ -106,32 +106,40 @@ def welch_psd(u, dt: float, nperseg: int | None = None):
 _welch = welch_psd
 
 
-def dominant_frequency(u, dt: float, nperseg: int | None = None, f_min: float = 0.0) -> np.ndarray:
-    """Frequency (Hz) of the largest peak of the Welch spectrum of u - mean(u), above ``f_min``."""
-    f, p = _welch(u, dt, nperseg)
+def _spectrum(u, dt: float, nperseg: int | None, spectrum):
+    """Return ``spectrum`` (the (f, psd) of :func:`welch_psd` of u, computed once by a caller) or compute it."""
+    return _welch(u, dt, nperseg) if spectrum is None else spectrum
+
+
+def dominant_frequency(u, dt: float, nperseg: int | None = None, f_min: float = 0.0, spectrum=None) -> np.ndarray:
+    """Frequency (Hz) of the largest peak of the Welch spectrum of u - mean(u), above ``f_min``.
+
+    ``spectrum``: u's (f, psd) from :func:`welch_psd` with the same ``dt`` and ``nperseg``, when the caller has it.
+    """
+    f, p = _spectrum(u, dt, nperseg, spectrum)
     p = np.where(f[None, :] > f_min, p, -np.inf)
     p[:, 0] = -np.inf  # the DC bin after detrending
     return f[np.argmax(p, axis=-1)]
 
 
-def high_frequency_ratio(u, dt: float, cutoff_hz: float, nperseg: int | None = None) -> np.ndarray:
-    """E_HF: energy of u above ``cutoff_hz`` over the total energy of u - mean(u)."""
+def high_frequency_ratio(u, dt: float, cutoff_hz: float, nperseg: int | None = None, spectrum=None) -> np.ndarray:
+    """E_HF: energy of u above ``cutoff_hz`` over the total energy of u - mean(u) (``spectrum``: as above)."""
     errors.positive("cutoff_hz", cutoff_hz)
-    f, p = _welch(u, dt, nperseg)
+    f, p = _spectrum(u, dt, nperseg, spectrum)
     total = p[:, 1:].sum(axis=-1)
     hf = p[:, f > cutoff_hz].sum(axis=-1)
     return np.divide(hf, total, out=np.zeros_like(total), where=total > 0)
 
 
-def high_frequency_rms(u, dt: float, cutoff_hz: float, nperseg: int | None = None) -> np.ndarray:
+def high_frequency_rms(u, dt: float, cutoff_hz: float, nperseg: int | None = None, spectrum=None) -> np.ndarray:
     """RMS of u above ``cutoff_hz``: sqrt of the Welch power spectral density integrated over f > cutoff.
 
     In the unit of u (V for the command). E_HF is the ratio of the same energy
     to the total; this is its absolute size, which separates encoder dither (a
-    few mV) from a limit cycle (volts).
+    few mV) from a limit cycle (volts). ``spectrum``: as in :func:`dominant_frequency`.
     """
     errors.positive("cutoff_hz", cutoff_hz)
-    f, p = _welch(u, dt, nperseg)
+    f, p = _spectrum(u, dt, nperseg, spectrum)
     df = f[1] - f[0]
     return np.sqrt(p[:, f > cutoff_hz].sum(axis=-1) * df)
 
@@ -147,18 +155,21 @@ def zero_crossing_rate(x, dt: float, remove_mean: bool = False) -> np.ndarray:
     return changes / ((x.shape[-1] - 1) * dt)
 
 
-def chatter_metrics(u, sigma, dt: float, cutoff_hz: float) -> dict[str, np.ndarray]:
+def chatter_metrics(u, sigma, dt: float, cutoff_hz: float, spectrum=None) -> dict[str, np.ndarray]:
     """Return the chatter metrics of ``docs/chatter-metrics.md`` by name, each of shape (N,).
 
     ``f_dominant_hz`` is the Welch peak of u; the chatter frequency ``f_ch_hz`` is that peak only
     where the status rule sees a cycle (:func:`cycle_frequency`, which needs the rule's thresholds).
+    u's Welch spectrum is computed once for both spectral metrics (``spectrum``: u's
+    ``welch_psd(u, dt)``, when the caller has it).
     """
+    spectrum = _spectrum(u, dt, None, spectrum)
     return {
         "rms_sigma": rms(sigma),
         "amplitude": amplitude(sigma),
-        "f_dominant_hz": dominant_frequency(u, dt),
+        "f_dominant_hz": dominant_frequency(u, dt, spectrum=spectrum),
         "tv_rate": total_variation_rate(u, dt),
-        "hf_ratio": high_frequency_ratio(u, dt, cutoff_hz),
+        "hf_ratio": high_frequency_ratio(u, dt, cutoff_hz, spectrum=spectrum),
         "zero_crossing_rate": zero_crossing_rate(sigma, dt),
     }
 

@@ -280,8 +280,9 @@ def chatter_metrics(volts, sigma, dt: float, rule: metrics.StatusRule | None = N
     the Welch peak in every case.
     """
     rule = rule or metrics.StatusRule()
-    chat = metrics.chatter_metrics(volts, sigma, dt, HF_CUTOFF_HZ)
-    hf_rms = metrics.high_frequency_rms(volts, dt, HF_CUTOFF_HZ)
+    spectrum = metrics.welch_psd(volts, dt)  # once, for the three spectral metrics
+    chat = metrics.chatter_metrics(volts, sigma, dt, HF_CUTOFF_HZ, spectrum=spectrum)
+    hf_rms = metrics.high_frequency_rms(volts, dt, HF_CUTOFF_HZ, spectrum=spectrum)
     cycle = metrics.cycle_frequency(rule, chat["f_dominant_hz"], chat["hf_ratio"], hf_rms)
     return [
         ChatterMetrics(
@@ -364,8 +365,9 @@ def response_metrics(
     y = traj.x[:, :, 0] + traj.x[:, :, 1]
     r = traj.extra["reference"]
     volts = traj.extra["voltage"]
-    hf_rms = metrics.high_frequency_rms(volts[:, w], dt, HF_CUTOFF_HZ)
-    hf_ratio = metrics.high_frequency_ratio(volts[:, w], dt, HF_CUTOFF_HZ)
+    spectrum = metrics.welch_psd(volts[:, w], dt)  # once, for both
+    hf_rms = metrics.high_frequency_rms(volts[:, w], dt, HF_CUTOFF_HZ, spectrum=spectrum)
+    hf_ratio = metrics.high_frequency_ratio(volts[:, w], dt, HF_CUTOFF_HZ, spectrum=spectrum)
     out = []
     for i in range(traj.batch):
         step = (
