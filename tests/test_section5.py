@@ -433,11 +433,14 @@ def test_report_follows_a_definition_with_other_eps_and_tau(tmp_path):
 
     No value of the shipped definition (eps 0.02, tau 1 ms, u_n(0) = -4000) may appear in the
     prose: it is read from the definition, so u_n(0) = -sigma(0)/(tau s b) = -800 at tau = 5 ms.
-    The paper has no entries at these eps and tau: its columns show '-'.
+    The paper has no entries at these eps and tau: its columns show '-'. The figures are not drawn (the claim is
+    about section5.json and section5.md; the quick report's figures are test_e2e_files_written's).
     """
-    from udesmc.reproduce.section5 import reproduce
+    from udesmc.reproduce import section5
 
-    reproduce(tmp_path, quick=True, workers=1, definition=_variant_definition())
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(section5, "write_figures", lambda *args: None)
+        section5.reproduce(tmp_path, quick=True, workers=1, definition=_variant_definition())
     data = json.loads((tmp_path / "section5.json").read_text())
     assert set(data["table1"]["sinusoidal"]) == {"0.05", "0.5"}
     assert set(data["table2"]["sawtooth"]) == {"0.005", "0.05"}
