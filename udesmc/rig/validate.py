@@ -307,8 +307,25 @@ def run_validation(
     step_err, _ = step_response_error(model, p)
 
     convergence = []
-    coarse_freqs = tuple(freqs_hz[:: max(1, len(freqs_hz) // 5)]) + (freqs_hz[-1],)
+    stride = max(1, len(freqs_hz) // 5)
+    coarse_freqs = tuple(freqs_hz[::stride]) + (freqs_hz[-1],)
+    coarse_index = [*range(0, len(freqs_hz), stride), len(freqs_hz) - 1]  # their places in freqs_hz
     for integrator, dt in [("RK4", dt) for dt in timesteps] + [("implicitfast", 0.0005)]:
+        if integrator == "RK4" and model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4 and dt == model.opt.timestep:
+            # the validated model itself (loaded the same way, same integrator and step): its measures above, which
+            # are those of the same deterministic runs, at the same frequencies
+            g, ph = frequency_errors(measured[coarse_index], coarse_freqs, p)
+            convergence.append(
+                {
+                    "integrator": integrator,
+                    "timestep": dt,
+                    "max_relative_error": err_rk,
+                    "gain_error_db_max": float(np.max(np.abs(g))),
+                    "phase_error_deg_max": float(np.max(np.abs(ph))),
+                    "step_response_max_error": step_err,
+                }
+            )
+            continue
         m = (
             mujoco.MjModel.from_xml_path(str(model_directory() / "scene.xml"))
             if model_path.endswith(".xml")
