@@ -168,12 +168,17 @@ def _rig_chain_definition():
 
 @pytest.fixture(scope="module")
 def quick_rig_chain(tmp_path_factory):
-    """`udesmc compare --quick` through the command line with the rig-chain definition (3 s runs)."""
+    """`udesmc compare --quick` through the command line with the rig-chain definition (3 s runs).
+
+    Its figures are not drawn: the tests of this fixture read compare.json only (test_compare_writes_every_promised_key
+    checks the figure of a compare run)."""
+    import udesmc.compare.report as report
     import udesmc.compare.runner as runner
 
     out = tmp_path_factory.mktemp("compare_quick")
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(runner, "load_definition", lambda name: _rig_chain_definition())
+        mp.setattr(report, "_figure", lambda *args, **kwargs: None)
         assert main(["compare", "--quick", "--out", str(out)]) == 0
     return json.loads((out / "compare.json").read_text())
 
