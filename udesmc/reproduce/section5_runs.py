@@ -208,6 +208,8 @@ def run_batch(batch: Batch) -> BatchResult:
                 "t_head": traj.t[:head],
                 "u_head": traj.u[i, :head],
             }
+    elif "branch" in batch.record:
+        m["fraction_outside"] = traj.signals["branch"][:, w].mean(axis=1)
     res.seconds = time.perf_counter() - t0
     return res
 
@@ -404,21 +406,30 @@ def build_batches(d: dict, s: Setup, quick: bool) -> dict[str, Batch]:
         t_final=float(f3["t_final"]),
         window=(0.0, float(f3["t_final"])),
     )
-    # step halving: the reported tables again at half the sample time and integration step
+    # step halving: the reported tables again at half the sample time and integration step (their RMS of sigma only)
     out["half/sat"] = replace(
-        sat, name="half/sat", traces=(), sample_time=s.sample_time / 2, integration_step=s.integration_step / 2
+        sat,
+        name="half/sat",
+        traces=(),
+        record=("sigma",),
+        sample_time=s.sample_time / 2,
+        integration_step=s.integration_step / 2,
     )
     out["half/proposed"] = replace(
         prop,
         name="half/proposed",
         traces=(),
+        record=("sigma",),
         sample_time=s.sample_time / 2,
         integration_step=s.integration_step / 2,
         elements=tuple(e for e in prop.elements if not e.tag.startswith("ablation")),
     )
-    # the printed readings of eq. (9): Table 1 again with each non-standard reading (standard = "sat")
+    # the printed readings of eq. (9): Table 1 again with each non-standard reading (standard = "sat"): their RMS
+    # of sigma and fraction of samples outside the layer
     for reading in READINGS[1:]:
-        out[f"readings/{reading}"] = replace(sat, name=f"readings/{reading}", traces=(), sat_reading=reading)
+        out[f"readings/{reading}"] = replace(
+            sat, name=f"readings/{reading}", traces=(), record=("sigma", "branch"), sat_reading=reading
+        )
     # calibration grid (sat law, Table 1 only)
     t1, cal = d["table1"], d["calibration"]
     grid = cal["quick"] if quick else cal
