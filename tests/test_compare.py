@@ -171,7 +171,8 @@ def quick_rig_chain(tmp_path_factory):
     """`udesmc compare --quick` through the command line with the rig-chain definition (3 s runs).
 
     Its figures are not drawn: the tests of this fixture read compare.json only (test_compare_writes_every_promised_key
-    checks the figure of a compare run)."""
+    checks the figure of a compare run). One worker process: the runs are the same (each run is deterministic and
+    map_or_serial keeps their order), without a pool's start-up beside the suite's own workers."""
     import udesmc.compare.report as report
     import udesmc.compare.runner as runner
 
@@ -179,7 +180,7 @@ def quick_rig_chain(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(runner, "load_definition", lambda name: _rig_chain_definition())
         mp.setattr(report, "_figure", lambda *args, **kwargs: None)
-        assert main(["compare", "--quick", "--out", str(out)]) == 0
+        assert main(["compare", "--quick", "--workers", "1", "--out", str(out)]) == 0
     return json.loads((out / "compare.json").read_text())
 
 
