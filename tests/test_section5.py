@@ -290,17 +290,31 @@ ASSUMPTION_KEYS = {
 
 @pytest.fixture(scope="module")
 def quick_report(tmp_path_factory):
-    """``udesmc reproduce section5 --quick --out DIR`` once per module, through the command line in this process.
+    """``udesmc reproduce section5 --quick --workers 1 --out DIR`` once per module, through the command line in this
+    process.
 
     In this process (as ``full_report`` below), not as a child ``udesmc``: the same command and report, without a
-    second interpreter's imports. The console script itself is run by tests/test_errors.py and
-    tests/test_bad_input.py.
+    second interpreter's imports. The console script itself (with its default two workers) is run by
+    tests/test_errors.py and tests/test_bad_input.py. One worker: the same batches and numbers (each batch is
+    deterministic and map_or_serial keeps their order), without a pool's start-up beside the suite's own workers.
     """
     from udesmc.cli import main
 
     out = tmp_path_factory.mktemp("section5")
-    assert main(["reproduce", "section5", "--quick", "--out", str(out)]) == 0
+    assert main(["reproduce", "section5", "--quick", "--workers", "1", "--out", str(out)]) == 0
     return out, json.loads((out / "section5.json").read_text())
+
+
+def test_reproduce_refuses_a_workers_count_below_1_in_one_line_and_writes_nothing(tmp_path, capsys):
+    """``udesmc reproduce section5 --workers 0``: exit code 2, one line naming --workers, its value and the allowed
+    range, and no output folder."""
+    from udesmc.cli import main
+
+    out = tmp_path / "never"
+    assert main(["reproduce", "section5", "--quick", "--workers", "0", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--workers = 0 is not allowed; allowed: an integer 1 <= n <=" in err, err
+    assert not out.exists()
 
 
 def test_e2e_json_top_level_keys(quick_report):

@@ -58,7 +58,10 @@ def _call(target: str, out=None, **kwargs):
 
 
 def _reproduce(args) -> int:
-    written = _call(REPRODUCIBLE[args.artifact], out=args.out, quick=args.quick)
+    from udesmc import errors
+
+    errors.integer("--workers", args.workers, 1, 4 * (os.cpu_count() or 1))  # as compare and sweep
+    written = _call(REPRODUCIBLE[args.artifact], out=args.out, quick=args.quick, workers=args.workers)
     for path in written:
         print(path)
     return 0
@@ -242,6 +245,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("artifact", choices=sorted(REPRODUCIBLE))
     rep.add_argument("--out", default="results", help="output folder (default: results)")
     rep.add_argument("--quick", action="store_true", help="shorter runs, for CI")
+    rep.add_argument("--workers", type=int, default=2, help="worker processes (default 2; the same numbers)")
     rep.set_defaults(handler=_reproduce)
 
     val = sub.add_parser("validate-model", help="check the MuJoCo rig against the paper's linear model")
