@@ -144,12 +144,33 @@ def test_the_plant_built_at_construction_serves_every_episode_with_the_numbers_o
             assert np.array_equal(fresh[key], e[key]), key
 
 
+def _udesmc_run(settings, out):
+    """`udesmc run --out OUT --set ...` through cli.main; return (summary.json, the configs and the result of the
+    command's own run_scenarios call, caught as it runs: the trajectory the command's numbers come from)."""
+    from udesmc.testbed import scenario
+
+    ran = []
+
+    def recording_run_scenarios(configs, *args, **kwargs):
+        result = run_scenarios(configs, *args, **kwargs)
+        ran.append((list(configs), result))
+        return result
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(scenario, "run_scenarios", recording_run_scenarios)
+        assert cli.main(["run", "--out", str(out), *[a for s in settings for a in ("--set", s)]]) == 0
+    ((configs, result),) = ran
+    return json.loads((out / "summary.json").read_text()), configs, result
+
+
 @pytest.mark.parametrize("law", ["sat", "lqr"])
 def test_a_protocol_controller_through_the_env_reproduces_udesmc_run_to_the_bit(law, tmp_path):
     assert registry.is_builtin(law)
     settings = [f"controller.law={law}", *SETTINGS]
     config = cfgmod.apply_overrides(cfgmod.TestbedConfig(), settings)
-    ref = run_scenarios([config]).trajectory
+    summary, configs, result = _udesmc_run(settings, tmp_path / "run")  # the command's run is the reference
+    assert configs == [config]
+    ref = result.trajectory
     env = ugym.RotaryFlexibleJointEnv(config, control_rate_hz=None, random_reference=False)
     obs, info = env.reset(seed=0)
     ctrl = env.controller
@@ -168,9 +189,7 @@ def test_a_protocol_controller_through_the_env_reproduces_udesmc_run_to_the_bit(
     for name, got, want in (("x", states, ref.x[0]), ("u", commands, ref.u[0]), ("z_m", z_m, ref.extra["z_m"][0])):
         assert np.array_equal(got, want), f"{name}: largest difference {np.max(np.abs(got - want))}"
     # and the numbers the command itself writes
-    out = tmp_path / "run"
-    assert cli.main(["run", "--out", str(out), *[a for s in settings for a in ("--set", s)]]) == 0
-    metrics = json.loads((out / "summary.json").read_text())["metrics"]
+    metrics = summary["metrics"]
     err = states @ analytic.phase_variable_transform(RigParameters.paper()).T - z_m
     rms = np.sqrt(np.mean(err**2, axis=0))
     for j in range(4):
@@ -376,7 +395,6 @@ def test_the_readme_gym_example_reproduces_udesmc_run_bit_for_bit(tmp_path, caps
     gives the same states, commands and z_m to the bit (the trajectory of the command's own run_scenarios
     call, caught as it runs, with the episode's config), the command's summary.json the metrics of that
     trajectory, and the printed RMS(y - y_m) is the README's."""
-    from udesmc.testbed import scenario
     from udesmc.testbed.scenario import run_metrics
 
     recorded = {"u": [], "info": []}
@@ -412,26 +430,14 @@ def test_the_readme_gym_example_reproduces_udesmc_run_bit_for_bit(tmp_path, caps
         *[f"plant.uncertainty.{k}={v!r}" for k, v in episode.plant.uncertainty.items()],
     ]
     assert cfgmod.apply_overrides(cfgmod.TestbedConfig(), sets) == episode  # the equivalent `udesmc run` config
-    # the command's own run_scenarios call (what `udesmc run` runs) is the reference: its config and trajectory
-    ran = []
-
-    def recording_run_scenarios(configs, *args, **kwargs):
-        result = run_scenarios(configs, *args, **kwargs)
-        ran.append((list(configs), result))
-        return result
-
-    out = tmp_path / "run"
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(scenario, "run_scenarios", recording_run_scenarios)
-        assert cli.main(["run", "--out", str(out), *[a for s in sets for a in ("--set", s)]]) == 0
-    ((configs, ref),) = ran
+    document, configs, ref = _udesmc_run(sets, tmp_path / "run")  # the command's own run is the reference
     assert configs == [episode]
     states = np.array([i["state"] for i in recorded["info"]])
     z_m = np.array([i["z_m"] for i in recorded["info"]])
     assert np.array_equal(states, ref.trajectory.x[0])
     assert np.array_equal(np.array(recorded["u"]), ref.trajectory.u[0, :-1])  # the last command is not applied
     assert np.array_equal(z_m, ref.trajectory.extra["z_m"][0])
-    summary = json.loads((out / "summary.json").read_text())["metrics"]
+    summary = document["metrics"]
     want = run_metrics(ref.trajectory, episode.plant.voltage_limit or None)[0]
     assert summary["tracking_rms"] == dict(want["tracking_rms"])
     assert summary["max_abs_control"] == want["max_abs_control"]
