@@ -406,26 +406,17 @@ def build_batches(d: dict, s: Setup, quick: bool) -> dict[str, Batch]:
         t_final=float(f3["t_final"]),
         window=(0.0, float(f3["t_final"])),
     )
+
     # step halving: the reported tables again at half the sample time and integration step (their RMS of sigma only)
-    out["half/sat"] = replace(
-        sat,
-        name="half/sat",
-        traces=(),
-        record=("sigma",),
-        sample_time=s.sample_time / 2,
-        integration_step=s.integration_step / 2,
+    def halved(batch: Batch, **values) -> Batch:
+        h2, step2 = s.sample_time / 2, s.integration_step / 2
+        return replace(batch, traces=(), record=("sigma",), sample_time=h2, integration_step=step2, **values)
+
+    out["half/sat"] = halved(sat, name="half/sat")
+    out["half/proposed"] = halved(
+        prop, name="half/proposed", elements=tuple(e for e in prop.elements if not e.tag.startswith("ablation"))
     )
-    out["half/proposed"] = replace(
-        prop,
-        name="half/proposed",
-        traces=(),
-        record=("sigma",),
-        sample_time=s.sample_time / 2,
-        integration_step=s.integration_step / 2,
-        elements=tuple(e for e in prop.elements if not e.tag.startswith("ablation")),
-    )
-    # the printed readings of eq. (9): Table 1 again with each non-standard reading (standard = "sat"): their RMS
-    # of sigma and fraction of samples outside the layer
+    # the printed readings of eq. (9): Table 1 again with each non-standard reading (standard = "sat"), sigma, branch
     for reading in READINGS[1:]:
         out[f"readings/{reading}"] = replace(
             sat, name=f"readings/{reading}", traces=(), record=("sigma", "branch"), sat_reading=reading

@@ -307,45 +307,34 @@ def run_validation(
     step_err, _ = step_response_error(model, p)
 
     convergence = []
-    stride = max(1, len(freqs_hz) // 5)
-    coarse_freqs = tuple(freqs_hz[::stride]) + (freqs_hz[-1],)
-    coarse_index = [*range(0, len(freqs_hz), stride), len(freqs_hz) - 1]  # their places in freqs_hz
+    coarse_index = [*range(0, len(freqs_hz), max(1, len(freqs_hz) // 5)), len(freqs_hz) - 1]
+    coarse_freqs = tuple(freqs_hz[i] for i in coarse_index)
     for integrator, dt in [("RK4", dt) for dt in timesteps] + [("implicitfast", 0.0005)]:
         if integrator == "RK4" and model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4 and dt == model.opt.timestep:
-            # the validated model itself (loaded the same way, same integrator and step): its measures above, which
-            # are those of the same deterministic runs, at the same frequencies
-            g, ph = frequency_errors(measured[coarse_index], coarse_freqs, p)
-            convergence.append(
-                {
-                    "integrator": integrator,
-                    "timestep": dt,
-                    "max_relative_error": err_rk,
-                    "gain_error_db_max": float(np.max(np.abs(g))),
-                    "phase_error_deg_max": float(np.max(np.abs(ph))),
-                    "step_response_max_error": step_err,
-                }
+            # the validated model itself (same file, integrator and step): its measures above are the same runs'
+            rel, response, step = err_rk, measured[coarse_index], step_err
+        else:
+            m = (
+                mujoco.MjModel.from_xml_path(str(model_directory() / "scene.xml"))
+                if model_path.endswith(".xml")
+                else build_scene_spec().compile()
             )
-            continue
-        m = (
-            mujoco.MjModel.from_xml_path(str(model_directory() / "scene.xml"))
-            if model_path.endswith(".xml")
-            else build_scene_spec().compile()
-        )
-        m.opt.timestep = dt
-        m.opt.integrator = {
-            "RK4": mujoco.mjtIntegrator.mjINT_RK4,
-            "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
-        }[integrator]
-        a, b = linearize(m, "logm")
-        g, ph = frequency_errors(measure_frequency_response(m, coarse_freqs), coarse_freqs, p)
+            m.opt.timestep = dt
+            m.opt.integrator = {
+                "RK4": mujoco.mjtIntegrator.mjINT_RK4,
+                "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+            }[integrator]
+            rel = max_relative_error(*linearize(m, "logm"), A_an, B_an)
+            response, step = measure_frequency_response(m, coarse_freqs), step_response_error(m, p)[0]
+        g, ph = frequency_errors(response, coarse_freqs, p)
         convergence.append(
             {
                 "integrator": integrator,
                 "timestep": dt,
-                "max_relative_error": max_relative_error(a, b, A_an, B_an),
+                "max_relative_error": rel,
                 "gain_error_db_max": float(np.max(np.abs(g))),
                 "phase_error_deg_max": float(np.max(np.abs(ph))),
-                "step_response_max_error": step_response_error(m, p)[0],
+                "step_response_max_error": step,
             }
         )
 

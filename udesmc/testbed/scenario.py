@@ -279,8 +279,7 @@ def chatter_metrics(volts, sigma, dt: float, rule: metrics.StatusRule | None = N
     ``rule`` sees a cycle (:func:`udesmc.metrics.cycle_frequency`), else None, and ``f_dominant_hz``
     the Welch peak in every case.
     """
-    rule = rule or metrics.StatusRule()
-    spectrum = metrics.welch_psd(volts, dt)  # once, for the three spectral metrics
+    rule, spectrum = rule or metrics.StatusRule(), metrics.welch_psd(volts, dt)  # the spectrum once, for all three
     chat = metrics.chatter_metrics(volts, sigma, dt, HF_CUTOFF_HZ, spectrum=spectrum)
     hf_rms = metrics.high_frequency_rms(volts, dt, HF_CUTOFF_HZ, spectrum=spectrum)
     cycle = metrics.cycle_frequency(rule, chat["f_dominant_hz"], chat["hf_ratio"], hf_rms)
@@ -363,11 +362,10 @@ def response_metrics(
     dt = float(traj.t[1] - traj.t[0])
     w = traj.window(min(CHATTER_WINDOW_START, traj.t[-1] / 2))
     y = traj.x[:, :, 0] + traj.x[:, :, 1]
-    r = traj.extra["reference"]
-    volts = traj.extra["voltage"]
-    spectrum = metrics.welch_psd(volts[:, w], dt)  # once, for both
-    hf_rms = metrics.high_frequency_rms(volts[:, w], dt, HF_CUTOFF_HZ, spectrum=spectrum)
-    hf_ratio = metrics.high_frequency_ratio(volts[:, w], dt, HF_CUTOFF_HZ, spectrum=spectrum)
+    r, volts = traj.extra["reference"], traj.extra["voltage"][:, w]
+    spectrum = metrics.welch_psd(volts, dt)  # once, for both
+    hf_rms = metrics.high_frequency_rms(volts, dt, HF_CUTOFF_HZ, spectrum=spectrum)
+    hf_ratio = metrics.high_frequency_ratio(volts, dt, HF_CUTOFF_HZ, spectrum=spectrum)
     out = []
     for i in range(traj.batch):
         step = (
