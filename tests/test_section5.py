@@ -290,17 +290,31 @@ ASSUMPTION_KEYS = {
 
 @pytest.fixture(scope="module")
 def quick_report(tmp_path_factory):
-    """``udesmc reproduce section5 --quick --out DIR`` once per module, through the command line in this process.
+    """``udesmc reproduce section5 --quick --workers 1 --out DIR`` once per module, through the command line in this
+    process.
 
     In this process (as ``full_report`` below), not as a child ``udesmc``: the same command and report, without a
-    second interpreter's imports. The console script itself is run by tests/test_errors.py and
-    tests/test_bad_input.py.
+    second interpreter's imports. The console script itself (with its default two workers) is run by
+    tests/test_errors.py and tests/test_bad_input.py. One worker: the same batches and numbers (each batch is
+    deterministic and map_or_serial keeps their order), without a pool's start-up beside the suite's own workers.
     """
     from udesmc.cli import main
 
     out = tmp_path_factory.mktemp("section5")
-    assert main(["reproduce", "section5", "--quick", "--out", str(out)]) == 0
+    assert main(["reproduce", "section5", "--quick", "--workers", "1", "--out", str(out)]) == 0
     return out, json.loads((out / "section5.json").read_text())
+
+
+def test_reproduce_refuses_a_workers_count_below_1_in_one_line_and_writes_nothing(tmp_path, capsys):
+    """``udesmc reproduce section5 --workers 0``: exit code 2, one line naming --workers, its value and the allowed
+    range, and no output folder."""
+    from udesmc.cli import main
+
+    out = tmp_path / "never"
+    assert main(["reproduce", "section5", "--quick", "--workers", "0", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--workers = 0 is not allowed; allowed: an integer 1 <= n <=" in err, err
+    assert not out.exists()
 
 
 def test_e2e_json_top_level_keys(quick_report):
@@ -433,11 +447,14 @@ def test_report_follows_a_definition_with_other_eps_and_tau(tmp_path):
 
     No value of the shipped definition (eps 0.02, tau 1 ms, u_n(0) = -4000) may appear in the
     prose: it is read from the definition, so u_n(0) = -sigma(0)/(tau s b) = -800 at tau = 5 ms.
-    The paper has no entries at these eps and tau: its columns show '-'.
+    The paper has no entries at these eps and tau: its columns show '-'. The figures are not drawn (the claim is
+    about section5.json and section5.md; the quick report's figures are test_e2e_files_written's).
     """
-    from udesmc.reproduce.section5 import reproduce
+    from udesmc.reproduce import section5
 
-    reproduce(tmp_path, quick=True, workers=1, definition=_variant_definition())
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(section5, "write_figures", lambda *args: None)
+        section5.reproduce(tmp_path, quick=True, workers=1, definition=_variant_definition())
     data = json.loads((tmp_path / "section5.json").read_text())
     assert set(data["table1"]["sinusoidal"]) == {"0.05", "0.5"}
     assert set(data["table2"]["sawtooth"]) == {"0.005", "0.05"}
