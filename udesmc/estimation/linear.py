@@ -34,35 +34,12 @@ __all__ = [
     "LawLinearPart",
     "Loop",
     "closed_loop",
-    "discretized",
     "exact_state",
     "largest_eigenvalue",
     "noise_rms",
     "response",
     "static_law",
 ]
-
-
-#: the discretisations :func:`discretized` keeps, by exact value (a few plants and observers at a few h)
-DISCRETIZED_CACHE = 32
-_discretized: dict = {}
-
-
-def discretized(A, B, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """Return :func:`udesmc.lti.zoh` of (A, B, h), remembered by the exact values (copies: a caller may own them).
-
-    A design rule evaluates many observers and loops of one plant at one h: the plant's and the
-    extended model's discretisation are the same each time, so it is computed once (by zoh, from the
-    first caller's arrays: the same numbers).
-    """
-    A, B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
-    key = (A.shape, A.tobytes(), B.shape, B.tobytes(), float(h))
-    found = _discretized.get(key)
-    if found is None:
-        if len(_discretized) >= DISCRETIZED_CACHE:
-            _discretized.pop(next(iter(_discretized)))
-        found = _discretized[key] = zoh(A, B, h)
-    return found[0].copy(), found[1].copy()
 
 
 @dataclass(frozen=True)
@@ -111,7 +88,7 @@ def closed_loop(A, B, h: float, design, select, law: LawLinearPart, delay: int =
     y = theta + alpha: [[1], [1]]; the Kalman filter's both encoders: the identity); (4, n_m) takes it
     from the whole state (:func:`exact_state`: the law on the true state, n on all four).
     """
-    Pp, Gp = discretized(np.asarray(A, float), np.asarray(B, float).reshape(4), h)
+    Pp, Gp = zoh(np.asarray(A, float), np.asarray(B, float).reshape(4), h)
     Gp = np.asarray(Gp).reshape(4)
     S = np.asarray(select, dtype=float)
     ns = S.shape[0]

@@ -37,7 +37,7 @@ import numpy as np
 
 from udesmc import errors, jit
 from udesmc.control.smc_kernel import clamp
-from udesmc.estimation.linear import discretized
+from udesmc.lti import zoh
 from udesmc.signals import product_into
 
 __all__ = [
@@ -130,7 +130,7 @@ def eso_design(A_z, b_z, T, h: float, bandwidth: float, order: int = 1) -> Obser
     A_z, b_z, T = np.asarray(A_z, float), np.asarray(b_z, float).reshape(4), np.asarray(T, float)
     Ae, Be = _extended(A_z, b_z, order)
     n = 4 + order
-    Phi, Gam = discretized(Ae, Be, h)
+    Phi, Gam = zoh(Ae, Be, h)
     C = np.eye(n)[:1]
     L = place_repeated(Phi, C[0], math.exp(-bandwidth * h))
     M = np.linalg.solve(Phi, L)[:, None]  # filter gain: Phi M = L
@@ -172,7 +172,7 @@ def kalman_design(A, B, T, h: float, resolution: float, rate_bound: float, order
     A, B, T = np.asarray(A, float), np.asarray(B, float).reshape(4), np.asarray(T, float)
     Ae, Be = _extended(A, B, order)
     n = 4 + order
-    Phi, Gam = discretized(Ae, Be, h)
+    Phi, Gam = zoh(Ae, Be, h)
     C = np.eye(n)[:2]
     Q, R = kalman_noise(h, resolution, rate_bound, order)
     P = scipy.linalg.solve_discrete_are(Phi.T, C.T, Q, R)  # the predicted error covariance
