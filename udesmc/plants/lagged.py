@@ -100,6 +100,13 @@ class LaggedLinearPlant:
         self._idx = np.arange(self.batch)
         self._delay_range = int(self.delays.min()), int(self.delays.max())
         self._uniform_delay = self._delay_range[0] == self._delay_range[1]
+        # row r: where u_d of every element sits in the flattened ring at a period k with k % ring = r
+        # (the entries (k - n_i) % ring, i of the ring), taken at a fraction of the cost of the 2-D index
+        rows = (np.arange(self._ring)[:, None] - self.delays[None, :]) % self._ring
+        self._flat = rows * self.batch + self._idx[None, :]
+        self._no_command = np.zeros(self.batch)
+        # the terms of advance's map, written in place (the same operations as the expression in its comment)
+        self._phi_x, self._u_gam, self._sum, self._d_gam = (np.zeros((self.batch, n + 1)) for _ in range(4))
         self.reset()
 
     def period_map(self, substeps: int = 1):
@@ -126,18 +133,19 @@ class LaggedLinearPlant:
         x0_arr = initial_state(x0, n, N)
         self.X = np.zeros((N, n + 1))
         self.X[:, :n] = x0_arr
+        self._x = self.X[:, :n]  # advance updates X in place: the view stays valid
         self._pending = np.zeros((self._ring, N))  # ring buffer of the last max(n_i) + 1 commands
         self._k = 0
 
     def state(self, out: np.ndarray) -> np.ndarray:
         """Write the plant state x (N, n), without the actuator output, into ``out`` and return it."""
-        out[:] = self.X[:, : self.n]
+        out[:] = self._x
         return out
 
     @property
     def actuator(self) -> np.ndarray:
-        """The actuator outputs v (N,) (the delayed command itself where the lag is 0)."""
-        return self.X[:, self.n]
+        """The actuator outputs v (N,) (the delayed command itself where the lag is 0), a copy."""
+        return self.X[:, self.n].copy()
 
     def disturbance_offsets(self, substeps: int) -> np.ndarray:
         """Prepare the map of a control period of ``substeps`` steps; return [0.0]: d is held from its start."""
@@ -150,16 +158,21 @@ class LaggedLinearPlant:
         ring, (shortest, longest) = self._ring, self._delay_range
         self._pending[k % ring] = u
         if k < shortest:  # no delayed command has arrived anywhere
-            ud = np.zeros(self.batch)
+            ud = self._no_command
         elif self._uniform_delay:  # every delayed command has arrived: the row of k - d
             ud = self._pending[(k - longest) % ring]
-        else:
-            ud = self._pending[(k - self.delays) % ring, self._idx]
+        else:  # self._pending[(k - self.delays) % ring, self._idx]
+            ud = self._pending.take(self._flat[k % ring])
             if k < longest:
                 ud = np.where(k >= self.delays, ud, 0.0)
         assert self._map is not None, "disturbance_offsets() prepares the map before the first advance()"
         phi, gam_u, gam_d = self._map
-        self.X = np.einsum("nij,nj->ni", phi, self.X) + ud[:, None] * gam_u + disturbance[:, :1] * gam_d
+        # X = einsum("nij,nj->ni", phi, X) + ud[:, None] * gam_u + disturbance[:, :1] * gam_d, into X
+        np.einsum("nij,nj->ni", phi, self.X, out=self._phi_x)
+        np.multiply(ud[:, None], gam_u, out=self._u_gam)
+        np.add(self._phi_x, self._u_gam, out=self._sum)
+        np.multiply(disturbance[:, :1], gam_d, out=self._d_gam)
+        np.add(self._sum, self._d_gam, out=self.X)
         self._k = k + 1
 
     def warnings(self) -> int:
