@@ -107,6 +107,8 @@ class LoopCore:
         # other buffers are made here once; sb again when the signals change)
         self._rows: tuple[list, list, list, list, list, list] = ([], [], [], [], [], [])
         self._rows_of: np.ndarray | None = None
+        # the rows of the block inputs dq, noise, mref, decay and cref as lists (_input_rows), made once per block
+        self._inputs: tuple[list, list, list, list, list] | None = None
 
     # ------------------------------------------------------------------ runs
     def start(self, x0=None, compile: bool = True) -> None:
@@ -207,6 +209,7 @@ class LoopCore:
         else:
             decay, self.cref = self.controller.kernel_inputs(tk)
             self.decay = np.ascontiguousarray(decay)
+        self._inputs = None
 
     def run(self, s0: int, s1: int, kb: int, samples: int) -> None:
         """Run half-samples s0 .. s1 - 1 of the block prepared for its first sample ``kb`` (:func:`run_block`)."""
@@ -227,12 +230,15 @@ class LoopCore:
         body = self.compiled
         states: tuple[Any, Any, Any, Any] | None = body.states if body is not None else self.python
         assert states is not None, "start() takes the role states before the first block"
-        inputs = (self.pending, self.dq, self.noise, self.mref, self.decay, self.cref)
         if body is not None:
             buffers = (self.xb, self.yb, self.ub, self.zb, self.rb, self.sb)
-            body.run(s0, s1, kb, samples, self.h, *states, *buffers, *inputs, kernel.COMPILED_RUNS)
+            inputs = (self.dq, self.noise, self.mref, self.decay, self.cref)
+            body.run(s0, s1, kb, samples, self.h, *states, *buffers, self.pending, *inputs, kernel.COMPILED_RUNS)
         else:
-            kernel.run_block(s0, s1, kb, samples, self.h, *states, *self._buffer_rows(), *inputs, kernel.PYTHON_RUNS)
+            rows = self._input_rows()
+            kernel.run_block(
+                s0, s1, kb, samples, self.h, *states, *self._buffer_rows(), self.pending, *rows, kernel.PYTHON_RUNS
+            )
 
     def _buffer_rows(self) -> tuple[list, list, list, list, list, list]:
         """Return the rows of the buffers xb, yb, ub, zb, rb, sb as lists, for the Python run_block.
@@ -245,6 +251,16 @@ class LoopCore:
             xb, yb, ub, zb, rb, sb = (list(buf) for buf in buffers)
             self._rows_of, self._rows = buffers[-1], (xb, yb, ub, zb, rb, sb)
         return self._rows
+
+    def _input_rows(self) -> tuple[list, list, list, list, list]:
+        """Return the rows of the block inputs dq, noise, mref, decay and cref as lists, for the Python run_block.
+
+        Made once per prepared block (a list of rows costs numpy one view per row, made in C; run_block's
+        indexing of the arrays cost it one per sample and input, from Python).
+        """
+        if self._inputs is None:
+            self._inputs = (list(self.dq), list(self.noise), list(self.mref), list(self.decay), list(self.cref))
+        return self._inputs
 
     def applied(self, k: int) -> np.ndarray:
         """Return the command applied over the period after sample k (after its act): u_{k-d}."""
