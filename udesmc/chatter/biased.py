@@ -29,6 +29,7 @@ biased_relay_continuous        the continuous asymmetric relay cycle with a
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -202,12 +203,19 @@ def iterate(loop: SampledLoop, c: float, biases: np.ndarray, n_settle: int, n_ke
     bias_in = np.outer(e, loop.G_e)
     sig = np.empty((n_keep, e.size))
     un = np.empty((n_keep, e.size))
+    # X = X @ FT + np.outer(u, G) + bias_in, its terms into buffers (np.outer is this product, and the
+    # matmul into a C-contiguous buffer the BLAS call of X @ FT: the same numbers)
+    x_f, u_g, total = np.empty_like(X), np.empty_like(X), np.empty_like(X)
+    G_row = G[None, :]
     for n in range(n_settle + n_keep):
         s_n = X @ H
         if n == 0:
             s_n = s_n + 1e-12  # leave the switching surface at the first sample
         u = -c * np.sign(loop.relay_sign * s_n)
-        X = X @ FT + np.outer(u, G) + bias_in
+        np.matmul(X, FT, out=x_f)
+        np.multiply(u[:, None], G_row, out=u_g)
+        np.add(x_f, u_g, out=total)
+        np.add(total, bias_in, out=X)
         if n >= n_settle:
             sig[n - n_settle], un[n - n_settle] = s_n, u
     return sig, un
@@ -311,9 +319,16 @@ def windowed_cycle(
 
 
 # ------------------------------------------------------------------ the continuous loop
-def _harmonics(W: Response, omega: float, theta: float, c: float, terms: int):
+@functools.lru_cache(maxsize=8)
+def _pulse_harmonics(theta: float, c: float, terms: int) -> tuple[np.ndarray, np.ndarray]:
+    """(k, U_k) for k = 1 .. terms of the pulse train (a root search asks for the same theta many times; read only)."""
     k = np.arange(1, terms + 1)
     U = (c / (1j * np.pi * k)) * (1.0 - np.exp(-2j * np.pi * k * theta))
+    return k, U
+
+
+def _harmonics(W: Response, omega: float, theta: float, c: float, terms: int):
+    k, U = _pulse_harmonics(float(theta), float(c), int(terms))
     return k, W(k * omega) * U
 
 
@@ -321,7 +336,12 @@ def _sigma_periodic(W: Response, omega: float, theta: float, c: float, t, terms:
     """Return the periodic part (no DC) of sigma(t) for u_n = +c on [0, theta T), -c on [theta T, T)."""
     k, WU = _harmonics(W, omega, theta, c, terms)
     t = np.atleast_1d(np.asarray(t, dtype=float))
-    return 2.0 * np.real(np.exp(1j * np.outer(t, k * omega)) @ WU)
+    # np.exp(1j * np.outer(t, k * omega)): 1j x is exactly 0 + j x for these x >= 0, written in place
+    phase = np.empty((t.size, k.size), dtype=complex)
+    phase.real = 0.0
+    np.outer(t, k * omega, out=phase.imag)
+    np.exp(phase, out=phase)
+    return 2.0 * np.real(phase @ WU)
 
 
 def _valid_root(Ws, r: float, theta: float, c: float, terms: int) -> bool:
@@ -371,13 +391,20 @@ def biased_relay_continuous(
     def diff(w, th, n):
         return float(np.diff(_sigma_periodic(Ws, w, th, c, [th * 2 * np.pi / w, 0.0], n))[0])
 
+    checked: dict[tuple[float, float], bool] = {}
+
+    def valid(w, th):  # _valid_root, once per (omega, theta): the last check often repeats the first
+        if (w, th) not in checked:
+            checked[(w, th)] = _valid_root(Ws, w, th, c, terms)
+        return checked[(w, th)]
+
     theta = 0.5 * (1.0 - bias / c)
     grid = np.geomspace(w_min, w_max, scan_points)
     v = np.array([diff(w, theta, scan_terms) for w in grid])
     omega = None
     for i in np.nonzero(np.sign(v[:-1]) * np.sign(v[1:]) < 0)[0]:
         r = optimize.brentq(diff, grid[i], grid[i + 1], args=(theta, terms), xtol=1e-10, rtol=1e-12)
-        if _valid_root(Ws, r, theta, c, terms):
+        if valid(r, theta):
             omega = r
             break
     for _ in range(6):
@@ -392,7 +419,7 @@ def biased_relay_continuous(
         if diff(lo, theta, terms) * diff(hi, theta, terms) > 0:
             return None
         omega = optimize.brentq(diff, lo, hi, args=(theta, terms), xtol=1e-10, rtol=1e-12)
-    if omega is None or not _valid_root(Ws, omega, theta, c, terms):
+    if omega is None or not valid(omega, theta):
         return None
     T = 2 * np.pi / omega
     s = _sigma_periodic(Ws, omega, theta, c, np.linspace(0.0, T, 1024, endpoint=False), terms)

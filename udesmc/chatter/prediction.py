@@ -272,7 +272,11 @@ def relay_periodic_output(W: Response, omega: float, c: float, points: int = 102
     t = np.arange(points) * (2 * np.pi / omega) / points
     odd = np.arange(1, 2 * terms, 2)
     Wk = W(odd * omega)
-    phase = np.exp(1j * np.outer(odd * omega, t))
+    # np.exp(1j * np.outer(odd * omega, t)): 1j x is exactly 0 + j x for these x >= 0, written in place
+    phase = np.empty((odd.size, t.size), dtype=complex)
+    phase.real = 0.0
+    np.outer(odd * omega, t, out=phase.imag)
+    np.exp(phase, out=phase)
     return (4 * c / np.pi) * np.imag((Wk / odd)[:, None] * phase).sum(axis=0)
 
 
