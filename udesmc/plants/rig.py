@@ -244,6 +244,11 @@ class AnalyticRig(_Rig):
             self._set(i, p)
         self.x = np.zeros((self.batch, 4))
         self._x_phi, self._v_gam = np.zeros((self.batch, 4)), np.zeros((self.batch, 4))  # the terms of step
+        # step's other buffers and views, made once: the clamped voltage, the applied one (and as a column),
+        # the shared map (views of element 0's, which _set writes in place)
+        self._above, self._clamped, self._v = np.zeros(self.batch), np.zeros(self.batch), np.zeros(self.batch)
+        self._v_col = self._v[:, None]
+        self._phiT0, self._gam0 = self._phiT[0], self._gam[0]
 
     def _set(self, i: int, p: RigParameters) -> None:
         A, B = analytic.theta_alpha_model(p)
@@ -271,17 +276,21 @@ class AnalyticRig(_Rig):
 
     def step(self, voltage: np.ndarray, disturbance: np.ndarray) -> None:
         """Advance one exact step of ``timestep``: ``voltage`` (N,), clamped to the limit, plus ``disturbance`` (N,)."""
+        v = self._v  # v = voltage + disturbance, into its buffer
         if self.voltage_limit is None:
-            v = voltage + disturbance
+            np.add(voltage, disturbance, out=v)
         else:  # np.clip(voltage, -limit, limit): its wrapper, and numpy's handling of a float, cost 3x the ufuncs
             low, high = self._limits
-            v = np.minimum(np.maximum(voltage, low), high) + disturbance
+            above, clamped = self._above, self._clamped  # clamped = np.minimum(np.maximum(voltage, low), high)
+            np.maximum(voltage, low, out=above)
+            np.minimum(above, high, out=clamped)
+            np.add(clamped, disturbance, out=v)
         if self._shared:  # x = x @ phi^T + v[:, None] * gam, the products into buffers and the sum into x
-            np.matmul(self.x, self._phiT[0], out=self._x_phi)
-            np.multiply(v[:, None], self._gam[0], out=self._v_gam)
+            np.matmul(self.x, self._phiT0, out=self._x_phi)
+            np.multiply(self._v_col, self._gam0, out=self._v_gam)
             np.add(self._x_phi, self._v_gam, out=self.x)
         else:
-            self.x = np.einsum("nj,nji->ni", self.x, self._phiT) + v[:, None] * self._gam
+            self.x = np.einsum("nj,nji->ni", self.x, self._phiT) + self._v_col * self._gam
 
     def advance(self, voltage: np.ndarray, disturbance: np.ndarray) -> None:
         """One control period: ``disturbance.shape[1]`` exact steps with ``voltage`` held."""
