@@ -324,6 +324,7 @@ def _pulse_harmonics(theta: float, c: float, terms: int) -> tuple[np.ndarray, np
     """(k, U_k) for k = 1 .. terms of the pulse train (a root search asks for the same theta many times; read only)."""
     k = np.arange(1, terms + 1)
     U = (c / (1j * np.pi * k)) * (1.0 - np.exp(-2j * np.pi * k * theta))
+    k.flags.writeable = U.flags.writeable = False  # shared by the cache's callers
     return k, U
 
 
