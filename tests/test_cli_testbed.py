@@ -232,12 +232,13 @@ def test_diverging_run_exits_3_with_one_line_and_no_nan_written(tmp_path, capsys
 @pytest.fixture(scope="module")
 def section6(tmp_path_factory):
     """`udesmc reproduce section6 --quick --out DIR`, once for this module (its slowest part): the command line's
-    own code (:func:`udesmc.cli.main`) in this process, without a second process's imports; what it prints on
-    stdout is kept (the executable end to end: `udesmc run` above)."""
+    own code (:func:`udesmc.cli.main`) in this process, without a second process's imports, and with one worker
+    (``--workers 1``: the same runs in the same order, no pool beside the suite's own workers; the same numbers);
+    what it prints on stdout is kept (the executable end to end: `udesmc run` above)."""
     out = tmp_path_factory.mktemp("section6")
     printed = io.StringIO()
     with contextlib.redirect_stdout(printed):
-        rc = cli.main(["reproduce", "section6", "--quick", "--out", str(out)])
+        rc = cli.main(["reproduce", "section6", "--quick", "--workers", "1", "--out", str(out)])
     assert rc == 0
     return out, json.loads((out / "section6.json").read_text()), printed.getvalue()
 
