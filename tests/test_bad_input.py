@@ -137,6 +137,8 @@ CASES = [
     ("sweep set a string", ["sweep", "F/sw_set_string.toml"], "sweep.set = 'run.t_final=0.5'"),
     ("sweep workers 100000", ["sweep", "F/sw_ok.toml", "--workers", "100000"], "--workers = 100000"),
     ("compare workers 100000", ["compare", "--quick", "--workers", "100000"], "--workers = 100000"),
+    ("chatter workers 0", ["chatter", "--quick", "--workers", "0"], "--workers = 0"),
+    ("reproduce workers 100000", ["reproduce", "section6", "--quick", "--workers", "100000"], "--workers = 100000"),
     (
         "sweep scheduler not a url",
         ["sweep", "F/sw_ok.toml", "--executor", "dask", "--scheduler", "not a url"],

@@ -85,11 +85,15 @@ def _validate_model(args) -> int:
 
 
 def _chatter(args) -> int:
+    from udesmc import errors
+
+    errors.integer("--workers", args.workers, 1, 4 * (os.cpu_count() or 1))  # as compare, reproduce and sweep
     parts = ("fronts",) if args.fronts else ("study", "fronts")
     for path in _call(
         "udesmc.chatter.study:run_chatter",
         out=args.out,
         quick=args.quick,
+        workers=args.workers,
         controllers=args.controller or (),
         parts=parts,
     ):
@@ -239,6 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="add a controller to the study and the fronts: 'package.module:Class' or "
         "'path/to/file.py:Class' (repeatable)",
     )
+    cha.add_argument("--workers", type=int, default=2, help="worker processes (default 2; the same numbers)")
     cha.set_defaults(handler=_chatter)
 
     rep = sub.add_parser("reproduce", help="reproduce one artifact of the paper")

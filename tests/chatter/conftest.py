@@ -1,5 +1,8 @@
-"""One `udesmc chatter --quick` run through the command line (:func:`udesmc.cli.main`), shared by the chatter
-regression and claims tests (about 35-50 s on 2 idle cores): the study exactly as shipped, and the trade-off
+"""One `udesmc chatter --quick --workers 1` run through the command line (:func:`udesmc.cli.main`), shared by the
+chatter regression and claims tests (about 40-55 CPU-s): the study exactly as shipped (one worker: the same jobs
+and numbers, without a pool's start-up beside the suite's own workers; the `--fronts` run of
+test_udesmc_chatter_writes_the_study_map_and_fronts_and_with_fronts_only_the_fronts takes the default two workers
+and must give this run's points), and the trade-off
 fronts on one effect (sensor noise) for the four laws the README compares, so that the command runs end to end
 at the cost of its study (the fronts of every effect: the slow full run in test_chatter_claims.py)."""
 
@@ -29,7 +32,7 @@ def quick_study(tmp_path_factory):
     out = tmp_path_factory.mktemp("chatter")
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(plan, "load_chatter_definition", quick_definition)
-        assert main(["chatter", "--quick", "--out", str(out)]) == 0
+        assert main(["chatter", "--quick", "--workers", "1", "--out", str(out)]) == 0
     result = json.loads((out / "chatter.json").read_text())
     return {
         "out": out,
