@@ -89,31 +89,33 @@ def assert_same_trajectory():
 
 #: seconds of one test worker per group, for the order in which xdist hands the groups out (longest first); a
 #: scheduling hint only, which decides nothing about what runs. Per file, from `pytest -q --durations=0` on
-#: 2026-12-20 (2 workers, 2 cores), the quick chatter study with the tests that use it; a group not listed
-#: counts 0 and keeps its place in the collection after the listed ones.
+#: 2026-12-20, third session (2 workers, 2 cores; the study in one worker process), the quick chatter study with
+#: the tests that use it; a group not listed counts 0 and keeps its place in the collection after the listed ones.
 GROUP_SECONDS = {
-    QUICK_STUDY_GROUP: 55,
-    "tests/test_output_faults.py": 18,
-    "tests/test_identify.py": 18,
-    "tests/test_section5.py": 18,
-    "tests/test_claims_estimation.py": 16,
-    "tests/test_cli_testbed.py": 14,
-    "tests/interop/test_gym_env.py": 11,
-    "tests/test_estimation.py": 10,
-    "tests/test_control.py": 9,
-    "tests/test_compare.py": 8,
-    "tests/test_readme.py": 6,
+    QUICK_STUDY_GROUP: 60,
+    "tests/test_identify.py": 17,
+    "tests/test_claims_estimation.py": 15,
+    "tests/test_output_faults.py": 15,
+    "tests/test_section5.py": 14,
+    "tests/test_cli_testbed.py": 11,
+    "tests/interop/test_gym_vector.py": 10,
+    "tests/interop/test_gym_env.py": 9,
+    "tests/test_docs_site.py": 8,
+    "tests/test_compare.py": 7,
+    "tests/test_bad_input.py": 7,
     "tests/scale/test_sweep.py": 6,
-    "tests/test_testbed.py": 6,
-    "tests/interop/test_gym_vector.py": 5,
+    "tests/test_estimation.py": 6,
+    "tests/scale/test_montecarlo.py": 5,
+    "tests/model/test_validation.py": 5,
     "tests/scale/test_batched.py": 5,
-    "tests/chatter/test_chatter_fronts.py": 5,
-    "tests/test_bad_input.py": 5,
-    "tests/test_docs_site.py": 5,
-    "tests/scale/test_montecarlo.py": 4,
-    "tests/model/test_validation.py": 4,
+    "tests/test_readme.py": 5,
+    "tests/test_control.py": 4,
     "tests/test_plugins.py": 4,
-    "tests/interop/test_describing_function_crosscheck.py": 4,
+    "tests/test_public_api.py": 4,
+    "tests/chatter/test_chatter_fronts.py": 3,
+    "tests/test_section5_scaling.py": 3,
+    "tests/test_kernels.py": 3,
+    "tests/interop/test_describing_function_crosscheck.py": 3,
 }
 
 
