@@ -26,6 +26,7 @@ VOLATILE = {
     "elapsed_s",
     "wall_s",
     "timings",
+    "timing",
     "versions",
     "udesmc_version",
     "started",
