@@ -70,8 +70,7 @@ JIT_OPTIONS: _JITOptions = {"error_model": "numpy"}
 
 _KERNELS: list = []  # functions marked with @kernel
 _COMPILED_FORMS: dict = {}  # function -> its implementation for numba (when numpy's form does not compile)
-_ROLES: dict = {}  # state class -> {role: kernel}
-_ROLE_TABLES: dict = {}  # role -> {state class: kernel} (what the Python stub of the role looks up)
+_ROLE_TABLES: dict = {}  # role -> {state class: kernel} (what the role's Python stub and numba typer look up)
 _STUBS: dict = {}  # role -> dispatch stub
 _COMPILED: dict = {}  # function -> numba dispatcher
 _LOCK = threading.RLock()
@@ -112,7 +111,6 @@ def state(name: str, fields: str, **roles):
     # a class made at run time from its caller's name and fields: mypy types only literal namedtuples
     module = sys._getframe(1).f_globals.get("__name__")
     cls = collections.namedtuple(name, fields, module=module)  # type: ignore[misc]
-    _ROLES[cls] = dict(roles)
     for role_name, fn in roles.items():
         _ROLE_TABLES.setdefault(role_name, {})[cls] = fn
     return cls
@@ -264,7 +262,7 @@ def _build() -> None:
 
 def _overload_role(overload, name: str, stub) -> None:
     def typer(st, *rest):
-        return _ROLES[st.instance_class][name]  # the kernel itself: no call layer in between
+        return _ROLE_TABLES[name][st.instance_class]  # the kernel itself: no call layer in between
 
     overload(stub, jit_options=JIT_OPTIONS, strict=False)(typer)
 

@@ -40,7 +40,9 @@ __all__ = [
     "ModelState",
     "Reference",
     "ReferenceModel",
+    "clamp",
     "model_step",
+    "product_into",
     "reference_model",
     "values_at",
 ]
@@ -369,6 +371,18 @@ def product_into(a, b, out):
     The same BLAS call as ``a @ b``, hence the same numbers.
     """
     np.matmul(a, b, out=out)
+
+
+def _clamp_compiled(z, low, high, work, out):
+    np.maximum(z, low, work)  # numba takes a ufunc's output as a positional argument only
+    np.minimum(work, high, out)
+
+
+@jit.kernel(compiled=_clamp_compiled)
+def clamp(z, low, high, work, out):
+    """Out = np.minimum(np.maximum(z, low), high), through ``work`` (np.clip's wrapper costs numpy 2x the ufuncs)."""
+    np.maximum(z, low, out=work)
+    np.minimum(work, high, out=out)
 
 
 @jit.kernel

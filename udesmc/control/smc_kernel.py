@@ -30,6 +30,7 @@ import numpy as np
 
 from udesmc import jit
 from udesmc.control.laws import LAWS, SAT_READINGS, SIGNALS
+from udesmc.signals import clamp
 
 __all__ = [
     "B_ROWS",
@@ -37,7 +38,6 @@ __all__ = [
     "SIGNAL_ROWS",
     "SMCState",
     "SMCViews",
-    "clamp",
     "count_true",
     "exp_each",
     "load",
@@ -100,18 +100,6 @@ def _surface_compiled(v, n_in, es, out):
         out[0] = np.dot(v[0, :n_in], es)
     else:  # (N, n) @ (n,): a gemv in both
         out[:] = v[:, :n_in] @ es
-
-
-def _clamp_compiled(z, low, high, work, out):
-    np.maximum(z, low, work)  # numba takes a ufunc's output as a positional argument only
-    np.minimum(work, high, out)
-
-
-@jit.kernel(compiled=_clamp_compiled)
-def clamp(z, low, high, work, out):
-    """Out = np.minimum(np.maximum(z, low), high), through ``work`` (np.clip's wrapper costs numpy 2x the ufuncs)."""
-    np.maximum(z, low, out=work)
-    np.minimum(work, high, out=out)
 
 
 @jit.kernel(compiled=_surface_compiled)

@@ -36,9 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from udesmc import errors, jit
-from udesmc.control.smc_kernel import clamp
 from udesmc.lti import zoh
-from udesmc.signals import product_into
+from udesmc.signals import clamp, product_into
 
 __all__ = [
     "ObserverDesign",

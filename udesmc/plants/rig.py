@@ -26,6 +26,7 @@ from udesmc.plants import mujoco_address, mujoco_stepping
 from udesmc.rig import analytic
 from udesmc.rig.builder import ModelOptions, build_model
 from udesmc.rig.parameters import RigParameters, disturbance_torque_per_volt
+from udesmc.signals import clamp
 
 __all__ = ["ROLLOUT_MIN_BATCH", "STATE_NAMES", "STEPPING", "AnalyticRig", "MujocoRig"]
 
@@ -280,11 +281,9 @@ class AnalyticRig(_Rig):
         if self.voltage_limit is None:
             np.add(voltage, disturbance, out=v)
         else:  # np.clip(voltage, -limit, limit): its wrapper, and numpy's handling of a float, cost 3x the ufuncs
-            low, high = self._limits
-            above, clamped = self._above, self._clamped  # clamped = np.minimum(np.maximum(voltage, low), high)
-            np.maximum(voltage, low, out=above)
-            np.minimum(above, high, out=clamped)
-            np.add(clamped, disturbance, out=v)
+            low, high = self._limits  # clamped = np.minimum(np.maximum(voltage, low), high)
+            clamp(voltage, low, high, self._above, self._clamped)
+            np.add(self._clamped, disturbance, out=v)
         if self._shared:  # x = x @ phi^T + v[:, None] * gam, the products into buffers and the sum into x
             np.matmul(self.x, self._phiT0, out=self._x_phi)
             np.multiply(self._v_col, self._gam0, out=self._v_gam)
