@@ -58,9 +58,9 @@ def _call(target: str, out=None, **kwargs):
 
 
 def _reproduce(args) -> int:
-    from udesmc import errors
+    from udesmc.scale.executors import check_workers
 
-    errors.integer("--workers", args.workers, 1, 4 * (os.cpu_count() or 1))  # as compare and sweep
+    check_workers(args.workers)  # as udesmc sweep: 1 <= n <= 4 x the CPU count
     written = _call(REPRODUCIBLE[args.artifact], out=args.out, quick=args.quick, workers=args.workers)
     for path in written:
         print(path)
@@ -85,9 +85,9 @@ def _validate_model(args) -> int:
 
 
 def _chatter(args) -> int:
-    from udesmc import errors
+    from udesmc.scale.executors import check_workers
 
-    errors.integer("--workers", args.workers, 1, 4 * (os.cpu_count() or 1))  # as compare, reproduce and sweep
+    check_workers(args.workers)  # as udesmc sweep: 1 <= n <= 4 x the CPU count
     parts = ("fronts",) if args.fronts else ("study", "fronts")
     for path in _call(
         "udesmc.chatter.study:run_chatter",
